@@ -181,3 +181,28 @@ def test_plan_targets_are_data(tmp_path):
     flange = NOMINAL.fk(meas.q)
     z = flange[:, :3, 2]
     assert np.allclose(np.degrees(np.arccos(-z[:, 2])), 10.0, atol=1e-6)
+
+
+def test_random_robot_follows_the_written_distribution_and_the_seed():
+    from perigon.sim.world import RANDOM_ANGLE_DEG, RANDOM_LENGTH_MM, random_robot
+
+    deltas = []
+    for seed in range(40):
+        true = random_robot(NOMINAL, seed)
+        deltas.append(true.vector() - NOMINAL.vector())
+    d = np.array(deltas)
+    names = NOMINAL.param_names()
+    length = np.array([NOMINAL.is_length(n) for n in names])
+    beta = np.array([n.startswith("beta") for n in names])
+    assert np.abs(d[:, length]).max() <= RANDOM_LENGTH_MM
+    assert np.abs(d[:, length]).max() > 0.9 * RANDOM_LENGTH_MM        # uniform, reaches the ends
+    angles = ~length & ~beta
+    assert np.degrees(np.abs(d[:, angles])).max() <= RANDOM_ANGLE_DEG
+    assert np.degrees(np.abs(d[:, angles])).max() > 0.9 * RANDOM_ANGLE_DEG
+    # beta only where the model has one (joints 2 and 3 of the ER3B-C30 are parallel)
+    used_beta = [n for n, col in zip(names, np.any(d != 0, axis=0)) if n.startswith("beta") and col]
+    assert used_beta == ["beta2"]
+    np.testing.assert_array_equal(random_robot(NOMINAL, 3).vector(), random_robot(NOMINAL, 3).vector())
+    assert not np.array_equal(random_robot(NOMINAL, 3).vector(), random_robot(NOMINAL, 4).vector())
+    world = make_world(NOMINAL, RIG, "random", seed=3)
+    np.testing.assert_array_equal(world.robot.vector(), random_robot(NOMINAL, 3).vector())

@@ -12,7 +12,8 @@ OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.to
                     "tracker.csv, tracker-calibration.csv, rig.toml, plan.toml, nominal.toml and truth.toml.")
 @click.option("--robot", default="er3b-c30", show_default=True, help="Nominal robot: built-in name or robot TOML.")
 @click.option("--errors", "errors", default="paper-table1", show_default=True,
-              help="True robot: paper-table1 (paper Table 1 preset errors), none, or a robot TOML of true parameters.")
+              help="True robot: paper-table1 (paper Table 1 preset errors), random (every DH length +-0.3 mm, every "
+                   "angle +-0.05 deg, uniform, drawn from --seed), none, or a robot TOML of true parameters.")
 @click.option("--sets", type=click.IntRange(1, 10000), default=10, show_default=True,
               help="Number of sets (5 stations x 2 poses each).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files).")

@@ -105,7 +105,7 @@ def _simulated(cfg: DevicesConfig, rig, nominal) -> RigDevices:
     if "placement_error_mm" in s:
         options["placement_error_mm"] = s["placement_error_mm"]
     errors = s.get("errors", "paper-table1")
-    if errors not in ("paper-table1", "none"):
+    if errors not in ("paper-table1", "none", "random"):
         errors = str(cfg.resolve(errors))
     seed = int(s.get("seed", 0))
     world = make_world(nominal, rig, errors, seed=seed, noise=noise, **options)

@@ -17,7 +17,7 @@ and ``[psd2]`` (the PSD on the circle), each with ``driver`` = ``"opcua"`` (robo
 ``(name, table)``), plus the driver's keys (see `perigon.devices.opcua_robot`, `.modbus_table`,
 `.kpa101`; unknown keys are refused, so a typo never passes silently).
 
-``backend = "simulated"``: ``[simulated]`` with ``seed``, ``errors`` ("paper-table1", "none" or a
+``backend = "simulated"``: ``[simulated]`` with ``seed``, ``errors`` ("paper-table1", "none", "random" or a
 robot TOML of the true robot), and optional noise and mounting errors as in `perigon simulate`
 (``joint_noise_deg``, ``psd_noise_um``, ``indexing_error_deg``, ``indexing_repeat_deg``,
 ``no_noise``, ``laser_offset_mm``, ``laser_tilt_deg``, ``laser_drift_deg_per_h``,

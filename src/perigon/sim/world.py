@@ -5,7 +5,8 @@ Only this module knows the truth; the acquisition procedure sees it through PSD 
 Noise and error models (defaults in brackets):
 
 * robot parameters: nominal + errors (``paper-table1``: the "preset errors" column of the paper's
-  Table 1, starred entries zero; ``none``; or a robot TOML holding the true parameters);
+  Table 1, starred entries zero; ``random``: every length +-0.3 mm, every angle +-0.05 deg, uniform,
+  from the seed (`random_robot`); ``none``; or a robot TOML holding the true parameters);
 * robot repeatability: the realised joint angles differ from the recorded (commanded) ones by
   eps ~ N(0, sigma_q^2) per joint, drawn once per approach to a pose and held during the small
   corrective moves of the centring servo (a robot returns to a pose with this scatter; its small
@@ -124,8 +125,39 @@ class World:
         return np.stack((np.einsum("ij,ij->i", d, u), np.einsum("ij,ij->i", d, v)), axis=1) + noise
 
 
-def robot_errors(nominal: RobotModel, spec: str) -> RobotModel:
-    """The true robot for an error spec: ``paper-table1``, ``none`` or a robot TOML path."""
+#: the random-robot distribution (``--errors random``): every DH length (a, d) off by a uniform
+#: +-0.3 mm, every angle (alpha, theta, and Hayati's beta where it is a parameter of the model) by a
+#: uniform +-0.05 deg, independently, drawn from the simulation seed
+RANDOM_LENGTH_MM = 0.3
+RANDOM_ANGLE_DEG = 0.05
+
+
+def random_robot(nominal: RobotModel, seed: int, *, length_mm: float = RANDOM_LENGTH_MM,
+                 angle_deg: float = RANDOM_ANGLE_DEG) -> RobotModel:
+    """A true robot drawn from the random-robot distribution (see `RANDOM_LENGTH_MM`): every a, d
+    of ``nominal`` plus U(-length_mm, length_mm) [mm], every alpha, theta plus U(-angle_deg,
+    angle_deg) [deg], and beta likewise where the model has one (a nearly parallel pair of axes,
+    see `identify.default_candidates`). Seeded: the same seed gives the same robot."""
+    from ..identify import default_candidates
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 4]))
+    names = nominal.param_names()
+    draw = rng.uniform(-1.0, 1.0, len(names))      # one draw per parameter, whatever is used
+    angle = math.radians(angle_deg)
+    betas = {n for n in default_candidates(nominal) if n.startswith("beta")}
+    vec = nominal.vector()
+    for k, name in enumerate(names):
+        if name.startswith("beta") and name not in betas:
+            continue
+        vec[k] += draw[k] * (length_mm if RobotModel.is_length(name) else angle)
+    return nominal.with_vector(vec, name=f"{nominal.name} (true: random errors, seed {seed})")
+
+
+def robot_errors(nominal: RobotModel, spec: str, seed: int = 0) -> RobotModel:
+    """The true robot for an error spec: ``paper-table1``, ``none``, ``random`` (drawn from ``seed``,
+    see `random_robot`) or a robot TOML path."""
+    if spec == "random":
+        return random_robot(nominal, seed)
     if spec == "none":
         return nominal.with_vector(nominal.vector(), name=f"{nominal.name} (true = nominal)")
     if spec == "paper-table1":
@@ -138,7 +170,7 @@ def robot_errors(nominal: RobotModel, spec: str) -> RobotModel:
         return nominal.with_vector(vec, name=f"{nominal.name} (true: paper Table 1 errors)")
     path = Path(spec)
     if not path.exists():
-        raise InputError(f"--errors must be paper-table1, none or a robot TOML file; no file {spec!r}")
+        raise InputError(f"--errors must be paper-table1, none, random or a robot TOML file; no file {spec!r}")
     true = load_robot(path)
     if true.n_joints != nominal.n_joints or true.convention != nominal.convention:
         raise InputError(f"true robot has {true.n_joints} joints ({true.convention}); the nominal "
@@ -162,7 +194,7 @@ def make_world(nominal: RobotModel, rig: Rig, errors: str = "paper-table1", *, s
     places = rig.placements
     if placement_error_mm:
         places = tuple(replace(p, center=p.center + rng.normal(0.0, placement_error_mm, 3)) for p in places)
-    return World(robot=robot_errors(nominal, errors), rig=rig, placements=places, radius_mm=rig.radius_mm,
+    return World(robot=robot_errors(nominal, errors, seed), rig=rig, placements=places, radius_mm=rig.radius_mm,
                  indexing_error=eps,
                  laser_offset_mm=rig.laser_offset_mm + np.asarray(laser_offset_mm, float),
                  laser_tilt=rig.laser_tilt + np.radians(np.asarray(laser_tilt_deg, float)),
