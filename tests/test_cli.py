@@ -148,6 +148,14 @@ def test_help_lists_every_command(capsys):
         assert name in out and " ".join(help_.split()) in flat
 
 
+def test_bare_perigon_prints_its_help_on_stdout_and_exits_0(capsys):
+    """Issue 13: bare `perigon` used to print its help as an error (exit 2, on stderr)."""
+    code, out, err = run(capsys)
+    assert (code, err) == (0, "")
+    assert out.startswith("Usage: perigon") and "Commands:" in out
+    assert out == run(capsys, "--help")[1]
+
+
 def test_version(capsys):
     code, out, _ = run(capsys, "--version")
     assert code == 0 and "0.1.0" in out
@@ -191,7 +199,7 @@ sys.exit(code)
 """
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["fk", "--help"], ["robots", "--help"], ["--version"]])
+@pytest.mark.parametrize("argv", [["--help"], ["fk", "--help"], ["robots", "--help"], ["--version"], []])
 def test_help_does_not_import_numpy(argv):
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
     res = subprocess.run([sys.executable, "-c", PROBE, *argv], capture_output=True, text=True,

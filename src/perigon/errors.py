@@ -2,6 +2,8 @@
 
 `InputError` is bad input from a user: the CLI prints its one-line message and exits 2.
 `SolverError` is a numerical failure the user must know about (no convergence): exit 1.
+`OutputError` is an output that could not be written once the work was done (disk full, file too
+large, the folder vanished): exit 1; the previous file, if any, is unchanged and no temporary is left.
 """
 from __future__ import annotations
 
@@ -33,6 +35,18 @@ class InputError(PerigonError, ValueError):
 
 class SolverError(PerigonError, RuntimeError):
     """A numerical procedure did not reach a trustworthy answer."""
+
+
+class OutputError(PerigonError, RuntimeError):
+    """An output could not be written (an OSError while writing, e.g. no space left on the device).
+
+    Raised by `perigon.fileio` after it has removed its temporary file or folder, so the message
+    can say that nothing was changed. ``path`` is the output the user named."""
+
+    def __init__(self, path: str, exc: OSError | str):
+        reason = exc if isinstance(exc, str) else (exc.strerror or str(exc))
+        super().__init__(f"cannot write {path}: {reason}")
+        self.path, self.reason = path, reason
 
 
 class AcquisitionError(PerigonError, RuntimeError):

@@ -2,7 +2,8 @@
 
 Each command lives in its own module of this package and is imported only when it runs, so that
 `perigon --help` stays fast (no NumPy/SciPy/Matplotlib import). Errors of the user's input are one
-line on stderr and exit status 2; a solver that does not converge exits 1; Ctrl-C exits 130.
+line on stderr and exit status 2; a solver that does not converge, a device that fails or an output
+that cannot be written exits 1; Ctrl-C exits 130, SIGTERM 143.
 """
 from __future__ import annotations
 
@@ -56,12 +57,36 @@ def cli() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point; returns the exit status."""
-    from ..errors import InputError, SolverError, AcquisitionError
+    """Console-script entry point; returns the exit status.
 
+    Every run goes through `_lifecycle.guarded`: SIGTERM and SIGHUP end it as Ctrl-C does (clean-ups
+    run; exit 128 + signal), a file-size limit is an error rather than a kill, and on any exit the
+    output locks are released, temporaries removed and worker processes stopped."""
     import sys
 
+    from . import _lifecycle
+
     args = sys.argv[1:] if argv is None else list(argv)
+    if not args:
+        # bare `perigon`: the help, on stdout, as `perigon --help` prints it (not an error)
+        with cli.make_context("perigon", ["--help"], resilient_parsing=True) as ctx:
+            click.echo(ctx.get_help())
+        return 0
+    from ..fileio import Terminated
+
+    with _lifecycle.guarded():
+        try:
+            return _run(args)
+        except Terminated as exc:          # a second signal while the first was being reported
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            return 130
+
+
+def _run(args: list[str]) -> int:
+    from ..errors import AcquisitionError, InputError, OutputError, SolverError
+    from ..fileio import Terminated
+
     try:
         # make_context + invoke rather than cli.main: click's main turns Ctrl-C into Abort after
         # printing an empty line, and the interrupted run must say one line only
@@ -69,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
             rv = cli.invoke(ctx)
     except click.exceptions.Exit as exc:
         return _exit(exc.exit_code)
+    except Terminated as exc:
+        click.echo(f"perigon: terminated ({_signal_name(exc.signum)})", err=True)
+        return _exit(128 + exc.signum)
     except click.exceptions.Abort:
         click.echo("perigon: interrupted", err=True)
         return _exit(130)
@@ -78,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as exc:
         click.echo(f"perigon: error: {_one_line(exc)}", err=True)
         return _exit(2)
+    except OutputError as exc:
+        click.echo(f"perigon: error: {_one_line(exc)}; nothing was written (a previous file of that name "
+                   "is unchanged)", err=True)
+        return _exit(1)
     except (SolverError, AcquisitionError) as exc:
         click.echo(f"perigon: {_one_line(exc)}", err=True)
         return _exit(1)
@@ -86,7 +118,23 @@ def main(argv: list[str] | None = None) -> int:
         return _exit(130)
     except BrokenPipeError:
         return _exit(0)
+    except OSError as exc:             # an input or output failed half-way: one line, no traceback
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        click.echo(f"perigon: error: {where}{exc.strerror or exc}", err=True)
+        return _exit(1)
+    except MemoryError:
+        click.echo("perigon: error: out of memory", err=True)
+        return _exit(1)
     return _exit(rv if isinstance(rv, int) else 0)
+
+
+def _signal_name(signum: int) -> str:
+    import signal
+
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _one_line(exc: BaseException) -> str:

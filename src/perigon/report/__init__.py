@@ -1,10 +1,10 @@
 """The report: one self-contained HTML file (figures embedded as PNG, no scripts, no network),
 plus the same figures as PNG files and the tables as CSV files beside it.
 
-A report folder is written as a whole: every file is first written into a temporary folder next to
-the destination, then moved into place one by one with the HTML page last, so an interrupted run
-never leaves a report that refers to missing or half-written files; the temporary folder is removed
-whatever happens.
+A report folder is written as a whole (`perigon.fileio.staged_folder`): every file is first written
+into a temporary folder; a new report folder is then renamed into place in one step, an existing one
+gets its files replaced with the HTML page last, so an interrupted run never leaves a report that
+refers to missing or half-written files; the temporary folder is removed whatever happens.
 """
 from __future__ import annotations
 
@@ -12,9 +12,6 @@ import base64
 import csv
 import html
 import io
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 
@@ -66,28 +63,9 @@ def page(title: str, sections: list[str]) -> str:
 
 def write_report_folder(out: str | Path, files: dict[str, bytes | str]) -> list[Path]:
     """Write ``files`` (name -> content) into ``out`` as a whole (see module docstring)."""
-    from ..fileio import sigint_deferred
+    from ..fileio import staged_folder
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    tmp = None
-    try:
-        with sigint_deferred():          # no Ctrl-C between creating the folder and owning it
-            tmp = Path(tempfile.mkdtemp(prefix=".perigon-report-", dir=out))
+    with staged_folder(out, last=[n for n in files if n.endswith(".html")]) as staged:
         for name, content in files.items():
-            data = content.encode("utf-8") if isinstance(content, str) else content
-            with open(tmp / name, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-        order = [n for n in files if not n.endswith(".html")] + [n for n in files if n.endswith(".html")]
-        # the renames are one step: a Ctrl-C here would leave new figures beside the old page
-        with sigint_deferred():
-            for name in order:
-                os.replace(tmp / name, out / name)
-                written.append(out / name)
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
-    return written
+            staged.write(name, content)
+    return [Path(out) / name for name in files]

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..fileio import atomic_write_text, toml_dumps
+from ..fileio import toml_dumps
 from ..measurements import Measurements, TrackerPoints
 from ..model import RobotModel
 from ..plan import Plan, paper_plan
@@ -97,26 +97,28 @@ def truth_dict(sim: Simulation) -> dict:
     }
 
 
-def write_simulation(sim: Simulation, out: str | Path) -> list[Path]:
-    """Write the session's files into ``out`` (created if missing); each file atomically."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    files = {
-        "measurements.csv": sim.measurements.to_csv(),
-        "tracker.csv": sim.tracker.to_csv(),
-        "tracker-calibration.csv": sim.tracker_calibration.to_csv(),
-    }
-    for name, text in files.items():
-        atomic_write_text(out / name, text)
-        written.append(out / name)
-    rig = sim.world.rig
-    rig.save(out / "rig.toml")
-    sim.plan.save(out / "plan.toml")
-    atomic_write_text(out / "truth.toml", "# perigon simulation truth (mm, degrees). Never read by calibration.\n"
-                      + toml_dumps(truth_dict(sim)))
-    written += [out / "rig.toml", out / "plan.toml", out / "truth.toml"]
-    return written
+def write_simulation(sim: Simulation, out: str | Path, extra: dict | None = None) -> list[Path]:
+    """Write the session's files into ``out`` as one unit (`perigon.fileio.staged_folder`): a new
+    folder appears whole or not at all (interrupted, out of space, ...); in an existing folder the
+    files are replaced together, truth.toml last. ``extra``: more files, name -> text, bytes or an
+    object with ``save(path)`` (a robot model)."""
+    from ..fileio import staged_folder
+
+    with staged_folder(out, last=["truth.toml"]) as staged:
+        staged.write("measurements.csv", sim.measurements.to_csv())
+        staged.write("tracker.csv", sim.tracker.to_csv())
+        staged.write("tracker-calibration.csv", sim.tracker_calibration.to_csv())
+        sim.world.rig.save(staged.path("rig.toml"))
+        sim.plan.save(staged.path("plan.toml"))
+        for name, item in (extra or {}).items():
+            if isinstance(item, (str, bytes)):
+                staged.write(name, item)
+            else:
+                item.save(staged.path(name))
+        staged.write("truth.toml", "# perigon simulation truth (mm, degrees). Never read by calibration.\n"
+                     + toml_dumps(truth_dict(sim)))
+        names = list(staged.names)
+    return [Path(out) / n for n in names]
 
 
 def read_truth(path: str | Path) -> tuple[RobotModel, NoiseSettings]:
