@@ -85,7 +85,13 @@ def test_report_renders_in_headless_chromium(demo, tmp_path):
 def test_existing_report_is_replaced_as_a_whole(tmp_path, capsys):
     (tmp_path / "report.html").write_text("old")
     (tmp_path / "notes.txt").write_text("mine")
-    assert main(["demo", "--out", str(tmp_path), "--seed", "1"]) == 0
+    # a report.html perigon did not write is never replaced without --force (issue 13)
+    assert main(["demo", "--out", str(tmp_path), "--seed", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "is not a report folder written by perigon demo" in err and "--force" in err
+    assert (tmp_path / "report.html").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "report.html"]
+    assert main(["demo", "--out", str(tmp_path), "--seed", "1", "--force"]) == 0
     out, _ = capsys.readouterr()
     assert "pec" in out and "reduction" in out
     assert (tmp_path / "report.html").read_text().startswith("<!DOCTYPE html>")

@@ -35,15 +35,17 @@ METHOD_HELP = ("pec (paper's method, exact angles), pec-paper (printed eqs. 10-1
 @click.option("--free-tool", is_flag=True, help="distance: estimate where the wire is attached in the flange frame "
                                                   "(tool_x, tool_y, tool_z in mm; default: at the flange centre).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.option("--force", is_flag=True, help="Replace --out even if it is not a calibrated model perigon wrote "
+                                            "(never one of the inputs).")
 def calibrate(data, method, out, params, robot, tracker_file, tracker_frame, loss, threshold, fix, free_radius,
-              drift, free_tool, as_json) -> None:
+              drift, free_tool, as_json, force) -> None:
     from pathlib import Path
 
     from ..calibrate import calibrate as run, load_session
     from ..errors import InputError, SolverError
-    from ..fileio import refuse_overwrite_input
     from ..identify import DEFAULT_THRESHOLD
     from ..model import builtin_names
+    from ..preflight import check_rig_robot, claim_output_file
     from ._common import echo_json
 
     data_path = Path(data)
@@ -53,7 +55,7 @@ def calibrate(data, method, out, params, robot, tracker_file, tracker_frame, los
         if robot is None:
             raise InputError("--method distance needs --robot")
         session = load_distance_session(data_path, robot)
-        inputs = [data_path]
+        inputs = [data_path, robot]
     else:
         need_psd = method != "tracker"
         session = load_session(data_path, robot=robot, tracker=tracker_file, need_psd=need_psd,
@@ -62,7 +64,9 @@ def calibrate(data, method, out, params, robot, tracker_file, tracker_frame, los
                   Path(tracker_file) if tracker_file else data_path / "tracker-calibration.csv"]
         if session.nominal_id not in builtin_names():
             inputs.append(Path(session.nominal_id))
-    refuse_overwrite_input(out, *inputs)
+        if robot is not None and session.rig is not None:
+            check_rig_robot(session.rig, data_path / "rig.toml", robot, session.nominal)
+    claim_output_file(out, "model", inputs=inputs, force=force)
     options = {}
     if method in ("combined",):
         fixed = {s.strip() for s in (fix or "").split(",") if s.strip()}

@@ -33,19 +33,22 @@ Exit status 0 when every target is reached (near_singular rows are warned about 
 @click.option("--nominal", "nominal_spec", metavar="ROBOT",
               help="The nominal robot the controller knows (built-in name or robot TOML). "
                    "Default: the model's [calibration].nominal.")
-def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None) -> None:
+@click.option("--force", is_flag=True, help="Replace --out even if it is not a table perigon compensate wrote "
+                                            "(never one of the inputs).")
+def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None, force: bool) -> None:
     import numpy as np
 
     from ..compensate import compensate as run, format_result_csv, nominal_for, read_targets
     from ..errors import SolverError
-    from ..fileio import atomic_write_text, refuse_overwrite_input
+    from ..fileio import atomic_write_text
     from ..model import load_robot
     from ..poses import pose_from_xyzrpy
+    from ..preflight import claim_output_file
 
-    refuse_overwrite_input(out, model_path, targets_path, nominal_spec)
     model = load_robot(model_path)
     nominal = nominal_for(model, model_path, nominal_spec)
     rows = read_targets(targets_path)
+    claim_output_file(out, "compensation", inputs=[model_path, targets_path, nominal_spec], force=force)
     targets = pose_from_xyzrpy(np.column_stack((rows[:, :3], np.radians(rows[:, 3:]))))
     result = run(model, nominal, targets)
     atomic_write_text(out, format_result_csv(rows, result))

@@ -11,21 +11,26 @@ import click
               help="Output folder for report.html, figures (PNG) and tables (CSV).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option("--json", "as_json", is_flag=True, help="Print the table as JSON instead.")
-def demo(out, seed, as_json) -> None:
+@click.option("--force", is_flag=True, help="Write into --out even if it holds files and is not a demo report "
+                                            "folder (files of the report's names are replaced, others kept).")
+def demo(out, seed, as_json, force) -> None:
     import sys
     import time
 
     from ..experiments import demo_rows_text, run_demo
     from ..report import write_report_folder
+    from ..preflight import check_output_folder, claim_output_folder
     from ..report.demo import build
     from ._common import echo_json, format_table, stage_logger
 
+    claim_output_folder(out, "demo", None, force=force)
     say = stage_logger()
     t0 = time.perf_counter()
 
     result = run_demo(seed=seed, progress=say)
     say("writing the report")
     files = build(result)
+    check_output_folder(out, "demo", files, force=force)
     write_report_folder(out, files)
     if as_json:
         echo_json(result.as_json())

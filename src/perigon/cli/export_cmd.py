@@ -20,14 +20,17 @@ FORMAT_HELP = {
               help="Output format.")
 @click.option("--out", "out", type=click.Path(dir_okay=False),
               help="Write to this file (atomically) instead of standard output.")
-def export(model_path: str, fmt: str, out: str | None) -> None:
+@click.option("--force", is_flag=True, help="Replace --out even if it is not a file perigon export wrote in this "
+                                            "format (never the model itself).")
+def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
     from ..export import CONVENTION_FORMULAS, export as export_text
-    from ..fileio import atomic_write_text, refuse_overwrite_input
+    from ..fileio import atomic_write_text
     from ..model import load_robot
+    from ..preflight import claim_output_file
 
-    if out is not None:
-        refuse_overwrite_input(out, model_path)
     model = load_robot(model_path)
+    if out is not None:
+        claim_output_file(out, fmt, inputs=[model_path], force=force)
     text = export_text(model, fmt)
     if fmt == "dh-table":
         # a bare table does not say which convention its rows follow; the reader must know

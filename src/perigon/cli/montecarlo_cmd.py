@@ -19,7 +19,9 @@ import click
               help="Tracker points per trial (validation; as many again for the tracker method).")
 @click.option("--plan", "plan_path", type=click.Path(dir_okay=False), default=None, help="Pose plan TOML.")
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), default=None, help="Rig TOML.")
-def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_path, rig_path) -> None:
+@click.option("--force", is_flag=True, help="Write into --out even if it holds files and is not a montecarlo "
+                                            "folder (files of the same names are replaced, others kept).")
+def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_path, rig_path, force) -> None:
     import os
     import sys
     import time
@@ -28,6 +30,7 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
     from ..calibrate import METHODS
     from ..errors import InputError
     from ..montecarlo import TrialSpec, figure, run, summary, summary_csv, to_csv
+    from ..preflight import check_output_folder, claim_output_folder
     from ..report import write_report_folder
     from ._common import format_table
 
@@ -39,6 +42,14 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
     for p in (plan_path, rig_path):
         if p and not Path(p).exists():
             raise InputError("file not found", path=p)
+    if rig_path or plan_path:           # every input checked here, before any worker starts
+        from ..plan import load_plan
+        from ..rig import default_rig, load_rig
+
+        rig = load_rig(rig_path) if rig_path else default_rig()
+        if plan_path:
+            load_plan(plan_path, n_placements=len(rig.placements))
+    claim_output_folder(out, "montecarlo", None, inputs=[plan_path, rig_path], force=force)
     workers = workers or os.cpu_count() or 1
     specs = [TrialSpec(seed=seed + i, methods=names, sets=sets, tracker_points=tracker_points,
                        plan_path=plan_path, rig_path=rig_path) for i in range(trials)]
@@ -54,8 +65,10 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
         rows = run(specs, workers=workers, progress=progress)
     elapsed = time.perf_counter() - t0
     summ = summary(rows, names)
-    write_report_folder(out, {"montecarlo.csv": to_csv(rows), "montecarlo-summary.csv": summary_csv(summ),
-                              "montecarlo.png": figure(rows, names)})
+    files = {"montecarlo.csv": to_csv(rows), "montecarlo-summary.csv": summary_csv(summ),
+             "montecarlo.png": figure(rows, names)}
+    check_output_folder(out, "montecarlo", files, force=force)
+    write_report_folder(out, files)
     table = [[e["method"], e["trials"], e["before_mean_mm_median"], e["after_mean_mm_median"], e["after_mean_mm_p95"],
               e["after_max_mm_median"], e["after_max_mm_p95"], f"{e['reduction_pct_median']:.1f}"] for e in summ]
     click.echo(f"{trials} trials in {elapsed:.1f} s with {workers} workers; registered validation error (mm)")

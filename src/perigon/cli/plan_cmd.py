@@ -23,19 +23,22 @@ import click
               help="Random candidate sets to choose from.")
 @click.option("--fix-laser", is_flag=True, help="Plan for a known laser mounting (default: mounting estimated too).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
-def plan(robot, rig_path, out, sets, placements, max_tilt_deg, index, candidates, fix_laser, seed) -> None:
+@click.option("--force", is_flag=True, help="Replace --out even if it is not a plan perigon wrote (never one of "
+                                            "the inputs).")
+def plan(robot, rig_path, out, sets, placements, max_tilt_deg, index, candidates, fix_laser, seed, force) -> None:
     import math
 
     from ..errors import InputError
-    from ..fileio import refuse_overwrite_input
     from ..model import load_robot
     from ..planning import plan_poses
+    from ..preflight import check_rig_robot, claim_output_file
     from ..rig import load_rig
     from ._common import format_table
 
     nominal = load_robot(robot)
     rig = load_rig(rig_path)
-    refuse_overwrite_input(out, rig_path)
+    check_rig_robot(rig, rig_path, robot, nominal)
+    claim_output_file(out, "plan", inputs=[rig_path, robot], force=force)
     try:
         res = plan_poses(nominal, rig, n_sets=sets, max_placements=placements, max_tilt_deg=max_tilt_deg,
                          index=index, candidates=candidates, seed=seed, laser_free=not fix_laser)

@@ -10,17 +10,23 @@ import click
 @click.option("--out", "out", default="perigon-reproduce", show_default=True, type=click.Path(file_okay=False),
               help="Output folder.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
-def reproduce(out, seed) -> None:
+@click.option("--force", is_flag=True, help="Write into --out even if it holds files and is not a reproduce "
+                                            "report folder (files of the report's names are replaced, others kept).")
+def reproduce(out, seed, force) -> None:
     from ..experiments import run_reproduce
+    from ..preflight import check_output_folder, claim_output_folder
     from ..report import write_report_folder
     from ._common import stage_logger
     from ..report.reproduce import build, text
 
+    claim_output_folder(out, "reproduce", None, force=force)
     say = stage_logger()
 
     rep = run_reproduce(seed=seed, progress=say)
     say("writing the report")
-    write_report_folder(out, build(rep))
+    files = build(rep)
+    check_output_folder(out, "reproduce", files, force=force)
+    write_report_folder(out, files)
     sim = rep.demo.simulation
     n = sim.world.noise
     click.echo(f"perigon reproduce: {sim.nominal.name} with the paper's Table 1 errors, seed {seed}, "

@@ -31,27 +31,32 @@ OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.to
 @click.option("--laser-tilt-deg", default=None, help="True laser mounting tilt TX,TY in degrees (default 0,0).")
 @click.option("--laser-drift-deg-per-h", default=None, help="Laser pointing drift TX,TY in degrees per hour (default 0,0).")
 @click.option("--no-noise", is_flag=True, help="Switch every noise source off (errors stay).")
+@click.option("--force", is_flag=True, help="Write into --out even if it holds files of the same names and is not a "
+                                            "session folder perigon simulate wrote (never an input of this run).")
 def simulate(robot, errors, sets, seed, out, rig_path, plan_path, tracker_points, joint_noise_deg, psd_noise_um,
-             indexing_error_deg, laser_offset_mm, laser_tilt_deg, laser_drift_deg_per_h, no_noise) -> None:
+             indexing_error_deg, laser_offset_mm, laser_tilt_deg, laser_drift_deg_per_h, no_noise, force) -> None:
     import math
     from dataclasses import replace
     from pathlib import Path
 
-    from ..fileio import refuse_overwrite_input
     from ..model import builtin_names, load_robot
     from ..plan import load_plan
+    from ..preflight import check_plan_robot, check_rig_robot, claim_output_folder
     from ..rig import default_rig, load_rig
     from ..sim.run import simulate as run, write_simulation
     from ..sim.world import NoiseSettings
     from ._common import Progress, parse_pair
 
     inputs = [p for p in (robot, errors, rig_path, plan_path) if p and Path(p).is_file()]
-    for name in OUTPUTS:
-        refuse_overwrite_input(Path(out) / name, *inputs)
     nominal = load_robot(robot)
     rig = load_rig(rig_path) if rig_path else default_rig()
+    if rig_path:
+        check_rig_robot(rig, rig_path, robot, nominal)
     rig = replace(rig, robot=robot if robot in builtin_names() else "nominal.toml")
     plan = load_plan(plan_path, n_placements=len(rig.placements)) if plan_path else None
+    if plan is not None:
+        check_plan_robot(plan, plan_path, nominal)
+    claim_output_folder(out, "simulation", OUTPUTS, inputs=inputs, force=force)
     noise = NoiseSettings.off() if no_noise else NoiseSettings()
     if joint_noise_deg is not None:
         noise = replace(noise, joint_rad=math.radians(joint_noise_deg))
@@ -65,8 +70,7 @@ def simulate(robot, errors, sets, seed, out, rig_path, plan_path, tracker_points
     n_sets = plan.n_sets if plan else sets
     sim = run(nominal, rig, errors=errors, sets=sets, seed=seed, tracker_points=tracker_points, plan=plan,
               noise=noise, world_options=options, progress=Progress("acquiring sets", always=n_sets >= 50))
-    write_simulation(sim, out)
-    nominal.save(Path(out) / "nominal.toml")
+    write_simulation(sim, out, extra={"nominal.toml": nominal})
     m = sim.measurements
     click.echo(f"simulated {m.set_ids().size} sets x 5 stations x 2 poses = {len(m)} poses of {nominal.name} "
                f"(errors: {errors}, seed {seed}); {len(sim.tracker)} tracker validation points")
