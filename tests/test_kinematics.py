@@ -243,14 +243,64 @@ def test_forward_blocks_agree_with_unblocked_frames(convention, monkeypatch):
     assert kin.forward(convention, params, np.zeros((0, 6))).shape == (0, 4, 4)
 
 
-def test_cos_sin_matches_numpy():
+@pytest.mark.parametrize("exact_max", [0, 10**9], ids=["half-angle", "libm"])
+def test_joint_rotors_are_exp_minus_i_phi(exact_max, monkeypatch):
+    """Both ways to the joint factors exp(-i phi) (libm for small blocks, the half-angle tangent
+    for large ones) agree with np.cos/np.sin to 1e-15; inf and nan give nan, as np.cos does."""
+    monkeypatch.setattr(kin, "EXACT_TRIG_MAX", exact_max)
     x = np.concatenate([np.random.default_rng(RNG_SEED).uniform(-50, 50, 10_000),
                         np.arange(-8, 9) * np.pi / 2, [0.0, -0.0, 1e-300, 3e5]])
-    c, s = kin._cos_sin(x)
-    np.testing.assert_allclose(c, np.cos(x), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=1e-15)
-    with np.errstate(invalid="ignore"):                 # as np.cos(inf) does
-        assert np.isnan(kin._cos_sin(np.array([np.inf, np.nan]))[0]).all()
+    chain = kin._chain("dh", np.zeros((1, 5)))
+    w = np.empty((1, x.size), complex)
+    kin._joint_rotors(chain, x[:, None], np.empty((1, x.size)), np.empty((1, x.size)), w)
+    np.testing.assert_allclose(w.real[0], np.cos(x), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(-w.imag[0], np.sin(x), rtol=0, atol=1e-15)
+    bad = np.array([[np.inf], [np.nan]])
+    w = np.empty((1, 2), complex)
+    with np.errstate(invalid="ignore"):
+        kin._joint_rotors(chain, bad, np.empty((1, 2)), np.empty((1, 2)), w)
+    assert np.isnan(w.real).all()
+
+
+@pytest.mark.parametrize("convention", CONVENTIONS)
+@pytest.mark.parametrize("betas", ["none", "some"])
+def test_one_pose_path_agrees_with_the_batch(convention, betas):
+    """N = 1 runs in Python floats (`_pose_scalar`), N > 1 in NumPy: the same poses to 1e-12 mm,
+    with and without Hayati betas (the scalar path has a shortcut for beta = 0)."""
+    rng = np.random.default_rng([RNG_SEED, 21, CONVENTIONS.index(convention)])
+    params = random_params(rng)
+    if betas == "none":
+        params[:, kin.BETA] = 0.0
+    else:
+        params[::2, kin.BETA] = 0.0
+    q = rng.uniform(-np.pi, np.pi, (40, 6))
+    batch = kin.forward(convention, params, q)
+    one = np.array([kin.forward(convention, params, qi)[0] for qi in q])
+    single = np.array([kin.forward_single(convention, params, qi) for qi in q])
+    np.testing.assert_allclose(one, batch, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(single, one)
+    np.testing.assert_allclose(single[7], reference_fk(convention, params, q[7]), atol=1e-10)
+
+
+def test_one_pose_with_an_infinite_angle_is_nan_not_an_error():
+    params = random_params(np.random.default_rng(RNG_SEED + 22))
+    q = np.array([0.1, np.inf, 0.2, 0.0, 0.0, 0.0])
+    with np.errstate(invalid="ignore"):
+        assert np.isnan(kin.forward_single("dh", params, q)[:3]).all()
+        assert np.isnan(kin.forward("mdh", params, q)[0, :3]).all()
+
+
+def test_constants_follow_the_parameter_values():
+    """`_chain` caches the constants of a table by its contents: changing the numbers in place
+    (as a caller may) gives the new pose, never the cached one."""
+    rng = np.random.default_rng(RNG_SEED + 23)
+    params = random_params(rng)
+    q = rng.uniform(-1, 1, 6)
+    before = kin.forward_single("dh", params, q)
+    params[2, kin.A] += 1.0
+    after = kin.forward_single("dh", params, q)
+    np.testing.assert_allclose(after, reference_fk("dh", params, q), atol=1e-10)
+    assert np.abs(after - before).max() > 0.1
 
 
 def test_forward_rejects_bad_shapes():
@@ -357,6 +407,24 @@ def test_joint_jacobian_is_the_theta_block_of_param_jacobian(convention):
     np.testing.assert_allclose(kin.joint_jacobian(convention, params, q), pj[:, :, 18:24], atol=1e-9)
 
 
+@pytest.mark.parametrize("convention", CONVENTIONS)
+def test_jacobian_blocks_agree_with_one_block(convention, monkeypatch):
+    """The Jacobians work in blocks of JAC_BLOCK configurations (and `forward` in FK_BLOCK): a batch
+    that is not a multiple of the block gives what one block gives, with or without given frames."""
+    rng = np.random.default_rng(RNG_SEED + 24)
+    params = random_params(rng)
+    q = rng.uniform(-np.pi, np.pi, (23, 6))
+    pj, jj = kin.param_jacobian(convention, params, q), kin.joint_jacobian(convention, params, q)
+    frames = kin.chain_frames(convention, params, q)
+    monkeypatch.setattr(kin, "JAC_BLOCK", 5)
+    np.testing.assert_array_equal(kin.param_jacobian(convention, params, q), pj)
+    np.testing.assert_array_equal(kin.param_jacobian(convention, params, q, frames), pj)
+    np.testing.assert_array_equal(kin.joint_jacobian(convention, params, q, frames), jj)
+    assert kin.param_jacobian(convention, params, np.zeros((0, 6))).shape == (0, 6, 30)
+    with pytest.raises(ValueError, match="frames must have shape"):
+        kin.param_jacobian(convention, params, q, frames[..., :3])
+
+
 # ----------------------------------------------------------------------------------------------
 # inverse kinematics
 
@@ -461,6 +529,47 @@ def test_ik_more_restarts_never_give_a_worse_answer(er3b):
         res = model.ik(target, q_true + 2.5, restarts=restarts, length_scale_mm=200.0)
         costs.append(res.position_error_mm[0] ** 2 + (200.0 * res.rotation_error_rad[0]) ** 2)
     assert np.all(np.diff(costs) <= 1e-9 * max(costs)), costs
+
+
+def test_rotation_vector_of_one_matrix_matches_scipy():
+    """The one-pose IK's rotation error is scipy's Rotation.as_rotvec, written out: compare on
+    random rotations, tiny ones and turns near pi (every quaternion branch)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(RNG_SEED + 25)
+    axes = rng.normal(size=(300, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 100), rng.uniform(0, 1e-4, 100),
+                             np.pi - rng.uniform(0, 1e-6, 100)])
+    mats = Rotation.from_rotvec(axes * angles[:, None]).as_matrix()
+    expected = Rotation.from_matrix(mats).as_rotvec()
+    got = np.array([kin._rotvec_scalar(*m.ravel().tolist()) for m in mats])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("convention", CONVENTIONS)
+def test_one_pose_ik_is_the_batch_iteration(convention):
+    """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here
+    the pose twice, so that the batch code runs), so the same answers, successes and iteration
+    counts; an unreachable pose fails both ways after every restart."""
+    rng = np.random.default_rng([RNG_SEED, 26, CONVENTIONS.index(convention)])
+    params = random_params(rng)
+    params[::2, kin.BETA] = 0.0
+    limits = np.tile([-3.0, 3.0], (6, 1))
+    q_true = rng.uniform(-1.5, 1.5, (8, 6))
+    target = kin.forward(convention, params, q_true)
+    target[-1, :3, 3] += 5000.0                               # unreachable: every restart runs
+    q0 = q_true + rng.normal(0, 0.1, q_true.shape)
+    for i in range(q_true.shape[0]):
+        one = kin.inverse(convention, params, target[i], q0[i], limits, restarts=2)
+        batch = kin.inverse(convention, params, target[[i, i]], q0[[i, i]], limits, restarts=2)
+        assert one.success[0] == batch.success[0]
+        assert one.near_singular[0] == batch.near_singular[0]
+        assert one.iterations == batch.iterations
+        if one.success[0]:
+            np.testing.assert_allclose(one.q[0], batch.q[0], rtol=0, atol=1e-9)
+            assert one.position_error_mm[0] < 1e-7 and one.rotation_error_rad[0] < 1e-10
+    assert not one.success[0] and one.position_error_mm[0] > 1000.0
 
 
 # ----------------------------------------------------------------------------------------------

@@ -89,13 +89,21 @@ def test_combined_on_a_planned_set_is_within_1_2_of_the_floor(plan10):
         assert {"d6", "theta6", "theta1", "d1"} <= set(cal.unidentifiable())
 
 
+# The 50-set plan is not stable under rounding: the greedy choice among nearly equal candidates (and
+# the reachability tests) flips when the kinematics change in the 13th digit. Planning with one link
+# length moved by +-1e-12 mm, these validation figures ranged over max 0.047-0.085 mm and mean
+# 0.024-0.036 mm (measured on two kinematics implementations that agree to 3e-13 mm). The bounds
+# below cover that spread; tighter ones would test the rounding, not the method.
+KNOWN_TOOL_MAX_MM, KNOWN_TOOL_MEAN_MM = 0.09, 0.04
+
+
 def test_known_tool_length_reaches_tracker_class_accuracy(plan50, known_tool):
     means = []
     for seed in SEEDS:
         _, _, cal, reg = run(plan50.plan, seed, errors=known_tool, laser_free=False)
-        assert reg["max_mm"] <= 0.08, (seed, reg)
+        assert reg["max_mm"] <= KNOWN_TOOL_MAX_MM, (seed, reg)
         means.append(reg["mean_mm"])
-    assert np.mean(means) <= 0.03, means
+    assert np.mean(means) <= KNOWN_TOOL_MEAN_MM, means
 
 
 def test_cheap_table_the_closure_keeps_combined_on_target_while_pec_degrades(plan50, known_tool):
@@ -103,12 +111,12 @@ def test_cheap_table_the_closure_keeps_combined_on_target_while_pec_degrades(pla
     means = []
     for seed in SEEDS:
         _, _, cal, reg = run(plan50.plan, seed, errors=known_tool, noise=cheap, laser_free=False)
-        assert reg["max_mm"] <= 0.08
+        assert reg["max_mm"] <= KNOWN_TOOL_MAX_MM, (seed, reg)
         means.append(reg["mean_mm"])
         # the estimated interval errors are the table's
         eps = cal.nuisance()["indexing"]
         assert abs(eps["eps_AB_deg"]) > 0.005 or abs(eps["eps_BC_deg"]) > 0.005
-    assert np.mean(means) <= 0.03
+    assert np.mean(means) <= KNOWN_TOOL_MEAN_MM, means
     pec_good = np.mean([run(None, s, method="pec")[3]["mean_mm"] for s in SEEDS])
     pec_cheap = np.mean([run(None, s, method="pec", noise=cheap)[3]["mean_mm"] for s in SEEDS])
     assert pec_cheap > 1.2 * pec_good, (pec_good, pec_cheap)

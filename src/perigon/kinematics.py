@@ -13,11 +13,15 @@ Parameters are held as an array ``params`` of shape (n, 5) with columns ``PARAM_
 (a, alpha, d, theta, beta), lengths in mm and angles in radians. The flat parameter vector used by
 identification is kind-major: [a_1..a_n, alpha_1..alpha_n, d_1..d_n, theta_1..theta_n, beta_1..beta_n].
 
-Everything is vectorised over a batch of N joint vectors; internally frames are stored
-structure-of-arrays, shape (3, 4, N), so that every step is a long contiguous NumPy operation.
+Everything is vectorised over a batch of N joint vectors, with the per-model constants computed
+once per parameter table (`_chain`, cached by content). A joint costs two NumPy passes over a block
+of frames (N, 3, 4): the right product with Rz is one complex multiplication of the column pair
+C0 + i C1, the constant factor one matrix product with a 4x4. The Jacobians run structure-of-arrays
+(N innermost) in blocks that stay in cache. One pose (N = 1) runs in plain Python floats.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,62 +32,270 @@ CONVENTIONS = ("dh", "mdh")
 A, ALPHA, D, THETA, BETA = range(5)
 
 
-def _check(convention: str, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+#: configurations per block in `forward`: the working frames, (block, 3, 4), stay in cache
+FK_BLOCK = 4096
+
+#: configurations per block in the Jacobians (their temporaries stay in cache)
+JAC_BLOCK = 512
+
+#: below this many angles per block, cos and sin come straight from libm (np.cos, np.sin): the
+#: half-angle route (see `_joint_rotors`) costs more NumPy calls than it saves
+EXACT_TRIG_MAX = 4096
+
+#: parameter tables whose constants `_chain` keeps (a calibration makes a new table per step)
+CHAIN_CACHE_SIZE = 64
+
+
+def _rot_xy(alpha: float, beta: float) -> np.ndarray:
+    """Rx(alpha) Ry(beta), (3, 3)."""
+    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+    return np.array([[cb, 0.0, sb], [sa * sb, ca, -sa * cb], [-ca * sb, sa, ca * cb]])
+
+
+@dataclass(frozen=True, eq=False)
+class _Chain:
+    """Everything about one parameter table that does not depend on the joint angles.
+
+    ``factors[j]`` is joint j's constant 4x4 factor K_j, applied on the right of the running frame:
+    dh: T_j = Rz(theta_j + q_j) K_j with K_j = Tz(d) Tx(a) Rx(alpha) Ry(beta); mdh: T_j = K_j
+    Rz(theta_j + q_j) with K_j = Rx(alpha) Tx(a) Ry(beta) Tz(d) (Tz and Rz commute). ``joints``
+    holds the same constants as Python floats for the scalar (one-pose) path.
+    """
+
+    convention: str
+    n: int                           # joints
+    params: np.ndarray               # (n, 5) a [mm], alpha, d [mm], theta, beta [rad]
+    neg_theta: np.ndarray            # (n, 1) -theta [rad]
+    neg_half_theta: np.ndarray       # (n, 1) -theta / 2 [rad]
+    factors: np.ndarray              # (n, 4, 4)
+    joints: tuple                    # per joint (theta, a, d, plain, ca, sa, Rx(alpha)Ry(beta) entries)
+
+
+def _build_chain(convention: str, params: np.ndarray) -> _Chain:
+    params = params.copy()
+    params.setflags(write=False)
+    factors = np.zeros((params.shape[0], 4, 4))
+    joints = []
+    for j, (a, alpha, d, theta, beta) in enumerate(params.tolist()):
+        r = _rot_xy(alpha, beta)
+        factors[j, :3, :3] = r
+        if convention == "dh":
+            factors[j, :3, 3] = (a, 0.0, d)
+        else:
+            factors[j, :3, 3] = (a, 0.0, 0.0) + d * r[:, 2]
+        factors[j, 3, 3] = 1.0
+        rf = r.tolist()                            # Python floats: NumPy scalars are far slower
+        joints.append((theta, a, d, beta == 0.0, rf[1][1], rf[2][1],
+                       rf[0][0], rf[1][0], rf[2][0], rf[0][2], rf[1][2], rf[2][2]))
+    factors.setflags(write=False)
+    theta = params[:, THETA:THETA + 1]
+    return _Chain(convention, params.shape[0], params, -theta, -0.5 * theta, factors, tuple(joints))
+
+
+_CHAINS: dict[tuple, _Chain] = {}
+
+
+def _chain(convention: str, params: np.ndarray) -> _Chain:
+    """The (cached) constants of a parameter table; checks the convention and the table's shape."""
     if convention not in CONVENTIONS:
         raise ValueError(f"unknown convention {convention!r}; expected one of {CONVENTIONS}")
     params = np.asarray(params, dtype=float)
     if params.ndim != 2 or params.shape[1] != 5:
         raise ValueError(f"params must have shape (n, 5), got {params.shape}")
+    key = (convention, params.shape[0], params.tobytes())
+    chain = _CHAINS.get(key)
+    if chain is None:
+        chain = _build_chain(convention, params)
+        while len(_CHAINS) >= CHAIN_CACHE_SIZE:
+            try:
+                del _CHAINS[next(iter(_CHAINS))]
+            except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+                break
+        _CHAINS[key] = chain
+    return chain
+
+
+def _joint_vectors(q: np.ndarray, n: int) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     if q.ndim == 1:
         q = q[None, :]
-    if q.ndim != 2 or q.shape[1] != params.shape[0]:
-        raise ValueError(f"q must have shape (N, {params.shape[0]}), got {q.shape}")
-    return params, q
+    if q.ndim != 2 or q.shape[1] != n:
+        raise ValueError(f"q must have shape (N, {n}), got {q.shape}")
+    return q
 
 
-#: configurations per block in `forward`: the two (3, 4, block) working frames stay in L2 cache
-FK_BLOCK = 8192
+def _check(convention: str, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    chain = _chain(convention, params)
+    return chain.params, _joint_vectors(q, chain.n)
 
 
-def _cos_sin(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """cos and sin of an array [rad] through the half-angle tangent t = tan(x/2):
-    cos x = (1 - t^2) / (1 + t^2), sin x = 2 t / (1 + t^2).
+# ---------------------------------------------------------------------------------------------- batch
 
+
+def _joint_rotors(chain: _Chain, q: np.ndarray, t: np.ndarray, h: np.ndarray, w: np.ndarray) -> None:
+    """w[j] = exp(-i (theta_j + q_j)) = cos - i sin for a block q (m, n), into w (n, m) complex.
+
+    Multiplying the complex column pair C0 + i C1 of a frame by w[j] is the right product with
+    Rz(theta_j + q_j): one complex multiplication instead of four real products and two sums.
+    t and h are (n, m) scratch arrays. Small blocks take cos and sin from libm; large ones from
+    the half-angle tangent t = tan(-phi/2): cos = h - 1, -sin = t h with h = 2 / (1 + t^2).
     NumPy (2.x, x86-64) evaluates float64 ``tan`` with SIMD but ``sin`` and ``cos`` with scalar
-    libm calls, so this is several times faster on large batches; it agrees with np.cos/np.sin to
-    about 1 ulp (absolute). |tan(x/2)| stays below ~1e19 for every finite double (none lies
-    closer than ~1e-19 to an odd multiple of pi/2), so t^2 never overflows; inf/nan give nan.
+    libm calls, so this is several times faster; it agrees with them to about 1 ulp. |tan(x/2)|
+    stays below ~1e19 for every finite double, so t^2 never overflows; inf/nan give nan.
     """
-    t = np.tan(0.5 * angles)
-    t2 = t * t
-    inv = 1.0 / (1.0 + t2)
-    np.subtract(1.0, t2, out=t2)
-    t2 *= inv
-    t *= 2.0
-    t *= inv
-    return t2, t
+    if t.size <= EXACT_TRIG_MAX:
+        np.multiply(q.T, -1.0, out=t)
+        t += chain.neg_theta                       # -phi
+        np.cos(t, out=w.real)
+        np.sin(t, out=w.imag)
+        return
+    np.multiply(q.T, -0.5, out=t)
+    t += chain.neg_half_theta
+    np.tan(t, out=t)
+    np.multiply(t, t, out=h)
+    h += 1.0
+    np.divide(2.0, h, out=h)
+    np.subtract(h, 1.0, out=w.real)                # cos(phi)
+    np.multiply(t, h, out=w.imag)                  # -sin(phi)
 
 
-def _constant_parts(convention: str, params: np.ndarray) -> np.ndarray:
-    """Transposed constant factors of every joint transform, shape (n, 4, 4).
+def _columns01(frames: np.ndarray) -> np.ndarray:
+    """The complex view C0 + i C1 (..., 3) of frames (..., 3, 4)."""
+    return frames.view(complex)[..., 0]
 
-    dh: Tz(d) Tx(a) Rx(alpha) Ry(beta); mdh: Rx(alpha) Tx(a) Ry(beta). Stored transposed because the
-    structure-of-arrays frames are multiplied from the left (see `chain_frames`).
+
+def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
+    """World frames of every link, G (n + 1, N, 3, 4): G[0] = [I | 0], G[j] = top rows of T_1...T_j."""
+    n, big_n = chain.n, q.shape[0]
+    g = np.empty((n + 1, big_n, 3, 4))
+    g[0] = _IDENTITY34
+    t, h = np.empty((n, big_n)), np.empty((n, big_n))
+    w = np.empty((n, big_n), complex)
+    _joint_rotors(chain, q, t, h, w)
+    w = w[:, :, None]
+    g_z, g_rows = _columns01(g), g.reshape(n + 1, 3 * big_n, 4)
+    factors = chain.factors
+    if chain.convention == "dh":                 # G[j+1] = (G[j] Rz) K_j
+        scratch = np.empty((big_n, 3, 4))
+        s_z, s_rows, s_last = _columns01(scratch), scratch.reshape(-1, 4), scratch[..., 2:]
+        g_last = g[..., 2:]
+        for j in range(n):
+            np.multiply(g_z[j], w[j], out=s_z)
+            s_last[...] = g_last[j]
+            np.matmul(s_rows, factors[j], out=g_rows[j + 1])
+    else:                                         # G[j+1] = (G[j] K_j) Rz
+        for j in range(n):
+            np.matmul(g_rows[j], factors[j], out=g_rows[j + 1])
+            np.multiply(g_z[j + 1], w[j], out=g_z[j + 1])
+    return g
+
+
+_IDENTITY34 = np.eye(3, 4)
+
+
+def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
+    n, big_n = chain.n, q.shape[0]
+    out = np.empty((big_n, 4, 4))
+    out[:, 3, :3] = 0.0
+    out[:, 3, 3] = 1.0
+    size = min(FK_BLOCK, big_n)
+    bufs = np.empty((2, size, 3, 4))
+    t, h = np.empty((n, size)), np.empty((n, size))
+    w = np.empty((n, size), complex)
+    dh = chain.convention == "dh"
+    for start in range(0, big_n, FK_BLOCK):
+        stop = min(start + FK_BLOCK, big_n)
+        m = stop - start
+        wm = w[:, :m]
+        _joint_rotors(chain, q[start:stop], t[:, :m], h[:, :m], wm)
+        cur, nxt = bufs[0, :m], bufs[1, :m]
+        cur[...] = _IDENTITY34
+        for j in range(n):
+            if dh:
+                z = _columns01(cur)
+                np.multiply(z, wm[j][:, None], out=z)
+            np.matmul(cur.reshape(-1, 4), chain.factors[j], out=nxt.reshape(-1, 4))
+            cur, nxt = nxt, cur
+            if not dh:
+                z = _columns01(cur)
+                np.multiply(z, wm[j][:, None], out=z)
+        out[start:stop, :3] = cur
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- one pose
+# A single pose costs ~100 small NumPy calls in the batch code; in plain Python floats it is a few
+# hundred multiply-adds. The DH structure is used as in the batch code: the right product with
+# Rz mixes only columns 0 and 1, and a joint without beta has K = Tz Tx Rx (Rx mixes columns 1, 2).
+
+
+def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
+    """Flange pose of one joint vector q (n floats, rad) as 16 floats, row-major 4x4 [mm].
+
+    With ``axes`` (a list), appends each joint's axis and a point on it, (ux, uy, uz, ox, oy, oz),
+    in world coordinates: what the joint Jacobian needs. Raises ValueError on an infinite angle.
     """
-    n = params.shape[0]
-    ca, sa = np.cos(params[:, ALPHA]), np.sin(params[:, ALPHA])
-    cb, sb = np.cos(params[:, BETA]), np.sin(params[:, BETA])
-    c = np.zeros((n, 4, 4))
-    # Rx(alpha) Ry(beta)
-    c[:, 0, 0], c[:, 0, 2] = cb, sb
-    c[:, 1, 0], c[:, 1, 1], c[:, 1, 2] = sa * sb, ca, -sa * cb
-    c[:, 2, 0], c[:, 2, 1], c[:, 2, 2] = -ca * sb, sa, ca * cb
-    c[:, 0, 3] = params[:, A]
-    if convention == "dh":
-        c[:, 2, 3] = params[:, D]
-    c[:, 3, 3] = 1.0
-    return np.ascontiguousarray(c.transpose(0, 2, 1))
+    cos, sin = math.cos, math.sin
+    r00 = r11 = r22 = 1.0
+    r01 = r02 = r10 = r12 = r20 = r21 = px = py = pz = 0.0
+    if chain.convention == "dh":
+        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(chain.joints, q):
+            if axes is not None:
+                axes.append((r02, r12, r22, px, py, pz))
+            f = qj + theta
+            c = cos(f)
+            s = sin(f)
+            u0x = c * r00 + s * r01
+            u1x = c * r01 - s * r00
+            u0y = c * r10 + s * r11
+            u1y = c * r11 - s * r10
+            u0z = c * r20 + s * r21
+            u1z = c * r21 - s * r20
+            px += a * u0x + d * r02
+            py += a * u0y + d * r12
+            pz += a * u0z + d * r22
+            if plain:
+                r00, r01, r02 = u0x, ca * u1x + sa * r02, ca * r02 - sa * u1x
+                r10, r11, r12 = u0y, ca * u1y + sa * r12, ca * r12 - sa * u1y
+                r20, r21, r22 = u0z, ca * u1z + sa * r22, ca * r22 - sa * u1z
+            else:
+                r00, r01, r02 = (k00 * u0x + k10 * u1x + k20 * r02, ca * u1x + sa * r02,
+                                 k02 * u0x + k12 * u1x + k22 * r02)
+                r10, r11, r12 = (k00 * u0y + k10 * u1y + k20 * r12, ca * u1y + sa * r12,
+                                 k02 * u0y + k12 * u1y + k22 * r12)
+                r20, r21, r22 = (k00 * u0z + k10 * u1z + k20 * r22, ca * u1z + sa * r22,
+                                 k02 * u0z + k12 * u1z + k22 * r22)
+    else:
+        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(chain.joints, q):
+            px += a * r00                          # Tx(a) after Rx(alpha), which keeps column 0
+            py += a * r10
+            pz += a * r20
+            if plain:
+                v0x, v1x, r02 = r00, ca * r01 + sa * r02, ca * r02 - sa * r01
+                v0y, v1y, r12 = r10, ca * r11 + sa * r12, ca * r12 - sa * r11
+                v0z, v1z, r22 = r20, ca * r21 + sa * r22, ca * r22 - sa * r21
+            else:
+                v0x, v1x, r02 = (k00 * r00 + k10 * r01 + k20 * r02, ca * r01 + sa * r02,
+                                 k02 * r00 + k12 * r01 + k22 * r02)
+                v0y, v1y, r12 = (k00 * r10 + k10 * r11 + k20 * r12, ca * r11 + sa * r12,
+                                 k02 * r10 + k12 * r11 + k22 * r12)
+                v0z, v1z, r22 = (k00 * r20 + k10 * r21 + k20 * r22, ca * r21 + sa * r22,
+                                 k02 * r20 + k12 * r21 + k22 * r22)
+            f = qj + theta
+            c = cos(f)
+            s = sin(f)
+            r00, r01 = c * v0x + s * v1x, c * v1x - s * v0x
+            r10, r11 = c * v0y + s * v1y, c * v1y - s * v0y
+            r20, r21 = c * v0z + s * v1z, c * v1z - s * v0z
+            px += d * r02
+            py += d * r12
+            pz += d * r22
+            if axes is not None:
+                axes.append((r02, r12, r22, px, py, pz))
+    return (r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------------- public
 
 
 def chain_frames(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -92,36 +304,9 @@ def chain_frames(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarr
     Returns F of shape (n + 1, 3, 4, N): F[0] is the base frame (identity), F[j] the top 3x4 block of
     T_1...T_j for each of the N joint vectors in ``q`` (shape (N, n), radians). Translations in mm.
     """
-    params, q = _check(convention, params, q)
-    n, big_n = params.shape[0], q.shape[0]
-    frames = np.empty((n + 1, 3, 4, big_n))
-    frames[0] = 0.0
-    frames[0, 0, 0] = frames[0, 1, 1] = frames[0, 2, 2] = 1.0
-    angles = q.T + params[:, THETA][:, None]          # (n, N)
-    cos, sin = _cos_sin(angles)
-    consts = _constant_parts(convention, params)
-    for j in range(n):
-        d = params[j, D]
-        prev, nxt = frames[j], frames[j + 1]
-        c, s = cos[j], sin[j]
-        if convention == "dh":
-            b = np.empty_like(prev)
-            np.multiply(c, prev[:, 0], out=b[:, 0])
-            b[:, 0] += s * prev[:, 1]
-            np.multiply(c, prev[:, 1], out=b[:, 1])
-            b[:, 1] -= s * prev[:, 0]
-            b[:, 2:] = prev[:, 2:]
-            np.matmul(consts[j], b, out=nxt)
-        else:
-            b = np.matmul(consts[j], prev)
-            np.multiply(c, b[:, 0], out=nxt[:, 0])
-            nxt[:, 0] += s * b[:, 1]
-            np.multiply(c, b[:, 1], out=nxt[:, 1])
-            nxt[:, 1] -= s * b[:, 0]
-            nxt[:, 2] = b[:, 2]
-            np.multiply(d, b[:, 2], out=nxt[:, 3])
-            nxt[:, 3] += b[:, 3]
-    return frames
+    chain = _chain(convention, params)
+    q = _joint_vectors(q, chain.n)
+    return np.ascontiguousarray(_frames(chain, q).transpose(0, 2, 3, 1))
 
 
 def forward(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -130,113 +315,37 @@ def forward(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
     q: (N, n) joint angles [rad] (a single (n,) vector is treated as N = 1).
     Returns (N, 4, 4) homogeneous transforms, translation in mm.
 
-    The batch is processed in blocks of `FK_BLOCK` configurations so that the working frames
-    (structure-of-arrays, (3, 4, block)) stay in cache; each block is written straight into the
-    output.
+    N = 1 runs in plain Python floats (a few microseconds); larger batches in blocks of
+    `FK_BLOCK` configurations whose working frames stay in cache, two NumPy passes per joint.
     """
-    params, q = _check(convention, params, q)
-    n, big_n = params.shape[0], q.shape[0]
-    consts = _constant_parts(convention, params)
-    theta = params[:, THETA][:, None]
-    out = np.empty((big_n, 4, 4))
-    out[:, 3, :3] = 0.0
-    out[:, 3, 3] = 1.0
-    size = min(FK_BLOCK, big_n)
-    cur_buf = np.empty((3, 4, size))
-    b_buf = np.empty_like(cur_buf)
-    tmp_buf = np.empty((3, size))
-    for start in range(0, big_n, FK_BLOCK):
-        stop = min(start + FK_BLOCK, big_n)
-        m = stop - start
-        cur, b, tmp = cur_buf[..., :m], b_buf[..., :m], tmp_buf[:, :m]
-        cos, sin = _cos_sin(q[start:stop].T + theta)
-        cur[...] = 0.0
-        cur[0, 0] = cur[1, 1] = cur[2, 2] = 1.0
-        for j in range(n):
-            c, s = cos[j], sin[j]
-            if convention == "dh":                    # cur <- cur Rz(theta + q) C_j
-                np.multiply(c, cur[:, 0], out=b[:, 0])
-                np.multiply(s, cur[:, 1], out=tmp)
-                b[:, 0] += tmp
-                np.multiply(c, cur[:, 1], out=b[:, 1])
-                np.multiply(s, cur[:, 0], out=tmp)
-                b[:, 1] -= tmp
-                b[:, 2:] = cur[:, 2:]
-                np.matmul(consts[j], b, out=cur)
-            else:                                     # cur <- cur C_j Rz(theta + q) Tz(d)
-                np.matmul(consts[j], cur, out=b)
-                np.multiply(c, b[:, 0], out=cur[:, 0])
-                np.multiply(s, b[:, 1], out=tmp)
-                cur[:, 0] += tmp
-                np.multiply(c, b[:, 1], out=cur[:, 1])
-                np.multiply(s, b[:, 0], out=tmp)
-                cur[:, 1] -= tmp
-                cur[:, 2] = b[:, 2]
-                np.multiply(params[j, D], b[:, 2], out=cur[:, 3])
-                cur[:, 3] += b[:, 3]
-        out[start:stop, :3, :] = cur.transpose(2, 0, 1)
-    return out
+    chain = _chain(convention, params)
+    q = _joint_vectors(q, chain.n)
+    if q.shape[0] == 1:
+        try:
+            return np.array(_pose_scalar(chain, q[0].tolist()), dtype=float).reshape(1, 4, 4)
+        except ValueError:                          # math.cos(inf): let NumPy give nan
+            pass
+    return _forward_batch(chain, q)
 
 
 def forward_single(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Flange pose (4, 4) for one joint vector q (n,) in radians; translation in mm."""
-    return forward(convention, params, np.asarray(q, dtype=float)[None, :])[0]
+    chain = _chain(convention, params)
+    q = np.asarray(q, dtype=float)
+    if q.shape != (chain.n,):
+        raise ValueError(f"q must have shape ({chain.n},), got {q.shape}")
+    try:
+        return np.array(_pose_scalar(chain, q.tolist()), dtype=float).reshape(4, 4)
+    except ValueError:                              # math.cos(inf): let NumPy give nan
+        return _forward_batch(chain, q[None])[0]
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Cross product of (3, ...) arrays along the first axis."""
-    return np.stack((u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]))
-
-
-def _param_axes(convention: str, params: np.ndarray, frames: np.ndarray):
-    """Screw axes of every parameter: unit direction u (K, 3, N), point o (K, 3, N), rotational mask (K,).
-
-    A rotational parameter turns everything beyond it about the line (o, u); a translational one
-    shifts it along u. K = 5n, kind-major order.
-    """
-    n = params.shape[0]
-    big_n = frames.shape[-1]
-    axes = np.zeros((5, n, 3, big_n))
-    points = np.zeros((5, n, 3, big_n))
-    rot = np.zeros((5, n), dtype=bool)
-    rot[[ALPHA, THETA, BETA]] = True
-    for j in range(n):
-        prev, cur = frames[j], frames[j + 1]
-        beta = params[j, BETA]
-        cb, sb = np.cos(beta), np.sin(beta)
-        if convention == "dh":
-            x_m = cb * cur[:, 0] + sb * cur[:, 2]
-            axes[THETA, j] = prev[:, 2]
-            points[THETA, j] = prev[:, 3]
-            axes[D, j] = prev[:, 2]
-            axes[A, j] = x_m
-            axes[ALPHA, j] = x_m
-            points[ALPHA, j] = cur[:, 3]
-            axes[BETA, j] = cur[:, 1]
-            points[BETA, j] = cur[:, 3]
-        else:
-            axes[ALPHA, j] = prev[:, 0]
-            points[ALPHA, j] = prev[:, 3]
-            axes[A, j] = prev[:, 0]
-            axes[BETA, j] = _cross(cur[:, 2], prev[:, 0]) / cb
-            points[BETA, j] = cur[:, 3] - params[j, D] * cur[:, 2]
-            axes[THETA, j] = cur[:, 2]
-            points[THETA, j] = cur[:, 3]
-            axes[D, j] = cur[:, 2]
-    return axes.reshape(5 * n, 3, big_n), points.reshape(5 * n, 3, big_n), rot.reshape(-1)
-
-
-def _screw_jacobian(axes: np.ndarray, points: np.ndarray, rot: np.ndarray, tip: np.ndarray) -> np.ndarray:
-    """(N, 6, K) Jacobian of the tip point (3, N) and frame orientation for K screw axes."""
-    k, _, big_n = axes.shape
-    jt = np.zeros((6, k, big_n))
-    lever = tip[None] - points                               # (K, 3, N)
-    u = axes.transpose(1, 0, 2)                              # (3, K, N)
-    lv = lever.transpose(1, 0, 2)
-    moment = _cross(u, lv)
-    jt[:3] = np.where(rot[None, :, None], moment, u)
-    jt[3:] = np.where(rot[None, :, None], u, 0.0)
-    return np.ascontiguousarray(jt.transpose(2, 0, 1))
+def _cross_into(u: np.ndarray, v: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> None:
+    """out = u x v for arrays (3, ...) whose vector components run along the first axis; tmp (...)."""
+    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        np.multiply(u[j], v[k], out=out[i])
+        np.multiply(u[k], v[j], out=tmp)
+        np.subtract(out[i], tmp, out=out[i])
 
 
 def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
@@ -246,28 +355,94 @@ def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
     Returns (N, 6, 5n): rows are d(flange position)/d(param) [mm per mm or mm per rad] then the
     world-frame angular displacement d(omega)/d(param) [rad per mm or rad per rad], defined by
     dR = [d omega]x R. Columns in kind-major order (a, alpha, d, theta, beta per joint).
+
+    Every parameter is a screw about or along a line fixed in the link frames: a rotational one
+    (alpha, theta, beta) with unit axis u through point o gives the column [u x (tip - o); u], a
+    translational one (a, d) [u; 0]. All five kinds go through one cross product (u = 0 for a
+    and d, whose position rows are then set to their direction).
     """
-    params, q = _check(convention, params, q)
-    if frames is None:
-        frames = chain_frames(convention, params, q)
-    axes, points, rot = _param_axes(convention, params, frames)
-    return _screw_jacobian(axes, points, rot, frames[-1][:, 3])
+    chain = _chain(convention, params)
+    q = _joint_vectors(q, chain.n)
+    out = np.empty((q.shape[0], 6, 5 * chain.n))
+    for sl, f in _frame_blocks(chain, q, frames):
+        _param_jacobian_block(chain, f, out[sl])
+    return out
+
+
+def _frame_blocks(chain: _Chain, q: np.ndarray, frames: np.ndarray | None):
+    """(slice, SoA frames of that block) over blocks of `JAC_BLOCK` configurations: a block's
+    temporaries stay in cache and only the result goes out to memory."""
+    big_n = q.shape[0]
+    if frames is not None:
+        frames = np.asarray(frames, dtype=float)
+        if frames.shape != (chain.n + 1, 3, 4, big_n):
+            raise ValueError(f"frames must have shape {(chain.n + 1, 3, 4, big_n)}, got {frames.shape}")
+    for start in range(0, max(big_n, 1), JAC_BLOCK):
+        sl = slice(start, min(start + JAC_BLOCK, big_n))
+        if frames is None:
+            yield sl, np.ascontiguousarray(_frames(chain, q[sl]).transpose(0, 2, 3, 1))
+        else:
+            yield sl, frames[..., sl]
+
+
+def _param_jacobian_block(chain: _Chain, f: np.ndarray, out: np.ndarray) -> None:
+    """`param_jacobian` of one block: SoA frames f (n + 1, 3, 4, m) -> out (m, 6, 5n)."""
+    n, big_n = chain.n, f.shape[-1]
+    lever = (f[-1, :, 3] - f[:, :, 3]).transpose(1, 0, 2)      # tip - link origins (3, n + 1, N)
+    jac = np.empty((6, 5, n, big_n))                           # row, kind, joint, configuration
+    axes = jac[3:]
+    levers = np.empty((3, 5, n, big_n))
+    axes[:, A:D + 1:D - A] = 0.0                               # a and d turn nothing
+    levers[:, A:D + 1:D - A] = 0.0
+    beta = chain.params[:, BETA]
+    col = f.transpose(2, 1, 0, 3)                              # (column, component, link, N)
+    if chain.convention == "dh":
+        x_m = axes[:, ALPHA]                                   # x after Ry(beta): cb x + sb z
+        if np.any(beta):
+            np.multiply(col[0, :, 1:], np.cos(beta)[:, None], out=x_m)
+            x_m += np.sin(beta)[:, None] * col[2, :, 1:]
+        else:
+            x_m[...] = col[0, :, 1:]
+        axes[:, THETA] = col[2, :, :-1]
+        axes[:, BETA] = col[1, :, 1:]
+        levers[:, ALPHA] = lever[:, 1:]
+        levers[:, THETA] = lever[:, :-1]
+        levers[:, BETA] = lever[:, 1:]
+        along_a, along_d = x_m, axes[:, THETA]                # a along x_m, d along z_{j-1}
+    else:
+        x_prev, z = col[0, :, :-1], col[2, :, 1:]
+        axes[:, ALPHA] = x_prev
+        axes[:, THETA] = z
+        # Ry(beta) turns about y' = z_j x x_{j-1} / cos(beta), through o_j - d_j z_j
+        _cross_into(z, x_prev, axes[:, BETA], np.empty((n, big_n)))
+        axes[:, BETA] /= np.cos(beta)[:, None]
+        levers[:, ALPHA] = lever[:, :-1]
+        levers[:, THETA] = lever[:, 1:]
+        np.multiply(z, chain.params[:, D][:, None], out=levers[:, BETA])
+        levers[:, BETA] += lever[:, 1:]
+        along_a, along_d = x_prev, z                           # a along x_{j-1}, d along z_j
+    _cross_into(axes, levers, jac[:3], np.empty((5, n, big_n)))
+    jac[:3, A] = along_a
+    jac[:3, D] = along_d
+    out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
 
 def joint_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
                    frames: np.ndarray | None = None) -> np.ndarray:
     """Geometric joint Jacobian (N, 6, n): flange linear velocity [mm/rad] and angular velocity [rad/rad]."""
-    params, q = _check(convention, params, q)
-    if frames is None:
-        frames = chain_frames(convention, params, q)
-    n = params.shape[0]
-    if convention == "dh":
-        axes = frames[:n, :, 2]
-        points = frames[:n, :, 3]
-    else:
-        axes = frames[1:, :, 2]
-        points = frames[1:, :, 3]
-    return _screw_jacobian(axes, points, np.ones(n, dtype=bool), frames[-1][:, 3])
+    chain = _chain(convention, params)
+    q = _joint_vectors(q, chain.n)
+    n = chain.n
+    out = np.empty((q.shape[0], 6, n))
+    for sl, f in _frame_blocks(chain, q, frames):
+        joints = f[:n] if chain.convention == "dh" else f[1:]     # frame whose z is joint j's axis
+        m = f.shape[-1]
+        jac = np.empty((6, n, m))
+        jac[3:] = joints[:, :, 2].transpose(1, 0, 2)
+        lever = (f[-1, :, 3] - joints[:, :, 3]).transpose(1, 0, 2)
+        _cross_into(jac[3:], lever, jac[:3], np.empty((n, m)))
+        out[sl] = jac.reshape(6 * n, m).T.reshape(m, 6, n)
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -329,8 +504,11 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     limits. Poses that have not converged after ``max_iter`` iterations are restarted from seeded
     random joint vectors inside the limits up to ``restarts`` times. A pose is successful only when
     its position error is below ``tol_mm`` and its rotation error below ``tol_rad``.
+
+    A single pose (N = 1) runs the same iteration in plain Python floats (`_inverse_one`).
     """
-    params = np.asarray(params, dtype=float)
+    chain = _chain(convention, params)
+    params = chain.params
     target = np.asarray(target, dtype=float)
     if target.ndim == 2:
         target = target[None]
@@ -340,6 +518,10 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     if limits is not None:
         lo, hi = np.asarray(limits, dtype=float).T
         q = np.clip(q, lo, hi)
+    if big_n == 1 and np.isfinite(target).all() and np.isfinite(q).all():
+        return _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
+                            max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
+                            seed=seed, singular_tol=singular_tol)
     rng = np.random.default_rng(seed)
     sample_lo, sample_hi = _restart_range(lo, hi, n)
     total_iter = 0
@@ -354,8 +536,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
             done = (e_p < tol_mm) & (e_r < tol_rad)
             if done.all():
                 break
-            frames = chain_frames(convention, params, q)
-            jac = joint_jacobian(convention, params, q, frames)
+            jac = joint_jacobian(convention, params, q)
             jac[:, 3:] *= length_scale_mm
             jjt = jac @ np.swapaxes(jac, 1, 2)
             # damping lam^2, and never below 1e-12 of the largest diagonal entry: at an exact
@@ -420,3 +601,120 @@ def _pose_error(convention, params, target, q, length_scale_mm):
     e_rot = rotation_error(target[:, :3, :3], t[:, :3, :3])
     err = np.concatenate((e_pos, length_scale_mm * e_rot), axis=1)
     return err, np.linalg.norm(e_pos, axis=1), np.linalg.norm(e_rot, axis=1)
+
+
+def _rotvec_scalar(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple[float, float, float]:
+    """Rotation vector [rad] of one rotation matrix: scipy's Rotation.from_matrix(m).as_rotvec()
+    for an orthonormal m, written out (the same quaternion branches) for the one-pose path."""
+    m = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
+    trace = m00 + m11 + m22
+    decision = (m00, m11, m22, trace)
+    choice = decision.index(max(decision))
+    if choice == 3:
+        qx, qy, qz, qw = m21 - m12, m02 - m20, m10 - m01, 1.0 + trace
+    else:
+        i = choice
+        j = (i + 1) % 3
+        k = (j + 1) % 3
+        quat = [0.0, 0.0, 0.0]
+        quat[i] = 1.0 - trace + 2.0 * m[i][i]
+        quat[j] = m[j][i] + m[i][j]
+        quat[k] = m[k][i] + m[i][k]
+        qx, qy, qz = quat
+        qw = m[k][j] - m[j][k]
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if qw < 0.0:
+        norm = -norm
+    qx, qy, qz, qw = qx / norm, qy / norm, qz / norm, qw / norm
+    angle = 2.0 * math.atan2(math.sqrt(qx * qx + qy * qy + qz * qz), qw)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    else:
+        scale = angle / math.sin(0.5 * angle)
+    return scale * qx, scale * qy, scale * qz
+
+
+def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, tol_mm: float,
+                 tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
+                 singular_tol: float) -> IKResult:
+    """`inverse` for one pose: the same damped least squares, steps, restarts and random draws as
+    the batch iteration, on Python floats (FK, joint Jacobian and pose error in one pass)."""
+    from scipy.linalg.lapack import dposv         # Cholesky solve of the damped normal matrix
+
+    n = chain.n
+    scale_len = length_scale_mm
+    (t00, t01, t02, tx), (t10, t11, t12, ty), (t20, t21, t22, tz), _ = target.tolist()
+    lo_l = None if lo is None else lo.tolist()
+    hi_l = None if hi is None else hi.tolist()
+    sqrt = math.sqrt
+
+    def evaluate(q: list) -> tuple:
+        """(err 6-vector, position error [mm], rotation error [rad], J^T (n, 6) scaled) at q."""
+        axes: list = []
+        r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = _pose_scalar(chain, q, axes)[:12]
+        ex, ey, ez = tx - px, ty - py, tz - pz
+        wx, wy, wz = _rotvec_scalar(                      # target R^T, row by row
+            t00 * r00 + t01 * r01 + t02 * r02, t00 * r10 + t01 * r11 + t02 * r12, t00 * r20 + t01 * r21 + t02 * r22,
+            t10 * r00 + t11 * r01 + t12 * r02, t10 * r10 + t11 * r11 + t12 * r12, t10 * r20 + t11 * r21 + t12 * r22,
+            t20 * r00 + t21 * r01 + t22 * r02, t20 * r10 + t21 * r11 + t22 * r12, t20 * r20 + t21 * r21 + t22 * r22)
+        rows = []
+        for ux, uy, uz, ox, oy, oz in axes:
+            lx, ly, lz = px - ox, py - oy, pz - oz
+            rows.append((uy * lz - uz * ly, uz * lx - ux * lz, ux * ly - uy * lx,
+                         scale_len * ux, scale_len * uy, scale_len * uz))
+        err = (ex, ey, ez, scale_len * wx, scale_len * wy, scale_len * wz)
+        return err, sqrt(ex * ex + ey * ey + ez * ez), sqrt(wx * wx + wy * wy + wz * wz), rows
+
+    def cost(err: tuple) -> float:
+        return sum(e * e for e in err)
+
+    def solve(q: list) -> tuple[list, int, tuple]:
+        lam = 1e-2
+        state = evaluate(q)
+        c = cost(state[0])
+        it = 0
+        for it in range(1, max_iter + 1):
+            err, e_p, e_r, rows = state
+            if e_p < tol_mm and e_r < tol_rad:
+                break
+            jt = np.array(rows)                              # J^T, (n, 6)
+            jjt = jt.T @ jt
+            diag = jjt.reshape(-1)[::7]
+            floor = 1e-12 * diag.max()                       # see the batch iteration in `inverse`
+            diag += max(lam * lam, floor)
+            _, y, info = dposv(jjt, err)
+            if info != 0:                                   # not positive definite in rounding
+                y = np.linalg.solve(jjt, err)
+            step = (jt @ y).tolist()
+            big = max(abs(v) for v in step)
+            shrink = min(1.0, 0.3 / max(big, 1e-300))
+            q_new = [qi + shrink * si for qi, si in zip(q, step)]
+            if lo_l is not None:
+                q_new = [min(max(v, lo_j), hi_j) for v, lo_j, hi_j in zip(q_new, lo_l, hi_l)]
+            state_new = evaluate(q_new)
+            c_new = cost(state_new[0])
+            if c_new <= c:
+                q, state, c = q_new, state_new, c_new
+                lam = max(lam * 0.3, 1e-3)
+            else:
+                lam *= 10.0
+        return q, it, state
+
+    q, total_iter, state = solve(q0.tolist())
+    rng = None
+    for _ in range(restarts):
+        if state[1] < tol_mm and state[2] < tol_rad:
+            break
+        if rng is None:                                   # the same draws as the batch iteration
+            rng = np.random.default_rng(seed)
+            sample_lo, sample_hi = _restart_range(lo, hi, n)
+        start = rng.uniform(sample_lo, sample_hi, size=(1, n))[0]
+        q_b, it, state_b = solve(start.tolist())
+        total_iter += it
+        if cost(state_b[0]) < cost(state[0]):            # keep a restart's answer only if better
+            q, state = q_b, state_b
+    _, e_p, e_r, rows = state
+    sv = np.linalg.svd(np.array(rows), compute_uv=False)
+    return IKResult(np.array([q]), np.array([e_p < tol_mm and e_r < tol_rad]), np.array([e_p]),
+                    np.array([e_r]), np.array([sv[-1] / sv[0] < singular_tol]), total_iter)
