@@ -65,3 +65,74 @@ def test_sigint_stops_the_pool_exits_130_and_writes_nothing(tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_random_errors_draw_a_new_robot_per_trial():
+    """--errors random: each trial's true robot comes from its own seed (perigon.sim.world.random_robot),
+    so the nominal error differs between trials and is that of the random robot."""
+    from perigon.model import load_robot
+    from perigon.rig import default_rig
+    from perigon.sim.run import simulate
+    from perigon.validate import stats, validate
+
+    specs = [TrialSpec(seed=s, methods=("tracker",), sets=2, tracker_points=12, errors="random") for s in (5, 6)]
+    rows = run(specs, workers=1)
+    assert rows[0]["before_mean_mm"] != rows[1]["before_mean_mm"]
+    nominal = load_robot("er3b-c30")
+    sim = simulate(nominal, default_rig(), errors="random", sets=2, seed=5, tracker_points=12)
+    expected = stats(validate(nominal, nominal, sim.tracker).errors["registered"]["nominal"]).mean_mm
+    assert rows[0]["before_mean_mm"] == expected
+    # and the same seeds with the paper's errors give another (fixed) robot
+    paper = run([TrialSpec(seed=5, methods=("tracker",), sets=2, tracker_points=12)], workers=1)
+    assert paper[0]["before_mean_mm"] != rows[0]["before_mean_mm"]
+    assert all(r["after_mean_mm"] < r["before_mean_mm"] for r in rows)
+
+
+def test_cli_errors_random_and_its_help(tmp_path, capsys):
+    assert main(["montecarlo", "--trials", "2", "--workers", "1", "--out", str(tmp_path / "r"), "--methods",
+                 "tracker", "--sets", "2", "--tracker-points", "10", "--errors", "random"]) == 0
+    assert "true robot: random" in capsys.readouterr().out
+    assert main(["montecarlo", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "random (a new robot per trial" in text and "+-0.3 mm" in text and "--dask ADDRESS" in text
+    assert main(["montecarlo", "--trials", "2", "--errors", "wild", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_dask_cluster_gives_the_local_pool_rows(tmp_path):
+    """--dask ADDRESS on a LocalCluster started here (two worker processes): the same rows as the
+    local pool for the same seeds, and the CLI writes the same files."""
+    distributed = __import__("pytest").importorskip("distributed")
+    from perigon.plan import paper_plan
+
+    specs = [TrialSpec(seed=s, methods=("pec", "tracker"), sets=3, tracker_points=10, errors="random",
+                       plan=paper_plan(3)) for s in range(5)]
+    local = run(specs, workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=50) as cluster:
+        seen = []
+        remote = run(specs, dask=cluster.scheduler_address, progress=lambda d, t: seen.append((d, t)))
+        assert remote == local
+        assert seen[-1] == (5, 5)
+        a, b = tmp_path / "local", tmp_path / "dask"
+        common = ["--trials", "3", "--methods", "pec,radius", "--sets", "2", "--tracker-points", "10"]
+        assert main(["montecarlo", "--workers", "2", "--out", str(a)] + common) == 0
+        assert main(["montecarlo", "--dask", cluster.scheduler_address, "--out", str(b)] + common) == 0
+    assert (a / "montecarlo.csv").read_bytes() == (b / "montecarlo.csv").read_bytes()
+    assert (a / "montecarlo-summary.csv").read_bytes() == (b / "montecarlo-summary.csv").read_bytes()
+
+
+def test_dask_address_nobody_listens_on_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    __import__("pytest").importorskip("distributed")
+    import socket
+
+    import perigon.montecarlo
+
+    monkeypatch.setattr(perigon.montecarlo, "DASK_CONNECT_TIMEOUT_S", 2)
+
+    with socket.socket() as s:                      # a free local port: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code = main(["montecarlo", "--trials", "2", "--dask", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--dask: cannot reach the Dask scheduler" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()

@@ -24,6 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import blas
 from .constraints.base import ROBOT, Block, State
 from .errors import InputError
 from .model import RobotModel
@@ -379,6 +380,7 @@ class Solution:
     cost: float
 
 
+@blas.one_thread                      # small problems: a second BLAS thread only adds jitter
 def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, loss: str = "linear",
           f_scale: float = 1.0, max_nfev: int = 200) -> Solution:
     """Least squares over the ``free`` columns, from ``x0`` (default: the problem's start)."""

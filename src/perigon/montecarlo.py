@@ -1,23 +1,43 @@
-"""Monte Carlo over seeds: simulate -> calibrate -> validate, repeated, in a process pool.
+"""Monte Carlo over seeds: simulate -> calibrate -> validate, repeated, in a process pool or on a
+Dask cluster.
 
 Each trial is a whole simulated session with its own seed (true world noise, table indexing errors,
-tracker points), calibrated with every requested method and validated on its held-out tracker
-points. Trials are independent and each is a pure function of its seed, so the results are the same
-whatever the number of workers; they are gathered and sorted by trial before anything is written.
+tracker points, and with ``errors="random"`` the true robot itself), calibrated with every requested
+method and validated on its held-out tracker points. Trials are independent and each is a pure
+function of its spec, run with one BLAS thread wherever it runs, so the results are the same whatever
+the number of workers or the backend; they are gathered and sorted by trial before anything is
+written.
 """
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
+
+from . import blas
+
+if TYPE_CHECKING:
+    from .plan import Plan
+    from .rig import Rig
+
+#: seconds to wait for a Dask scheduler to answer
+DASK_CONNECT_TIMEOUT_S = 10
 
 METRICS = ("before_mean_mm", "after_mean_mm", "after_max_mm", "reduction_pct")
 
 
+#: true-robot choices of `perigon montecarlo --errors` (see perigon.sim.world.robot_errors)
+ERRORS = ("paper-table1", "random", "none")
+
+
 @dataclass(frozen=True)
 class TrialSpec:
+    """One trial. The rig and plan travel as objects (``rig``, ``plan``), so that a trial runs
+    where the files are not, such as on a Dask worker; ``rig_path``/``plan_path`` are read by
+    the trial itself when no object is given."""
+
     seed: int
     methods: tuple[str, ...]
     sets: int
@@ -26,8 +46,11 @@ class TrialSpec:
     rig_path: str | None = None
     robot: str = "er3b-c30"
     errors: str = "paper-table1"
+    rig: "Rig | None" = None
+    plan: "Plan | None" = None
 
 
+@blas.one_thread
 def run_trial(spec: TrialSpec) -> list[dict]:
     """One trial: rows (one per method) of registered validation figures."""
     from .calibrate import Session, calibrate
@@ -39,8 +62,8 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     from .validate import stats, validate
 
     nominal = load_robot(spec.robot)
-    rig = load_rig(spec.rig_path) if spec.rig_path else default_rig()
-    plan = load_plan(spec.plan_path, n_placements=len(rig.placements)) if spec.plan_path else None
+    rig = spec.rig or (load_rig(spec.rig_path) if spec.rig_path else default_rig())
+    plan = spec.plan or (load_plan(spec.plan_path, n_placements=len(rig.placements)) if spec.plan_path else None)
     sim = simulate(nominal, rig, errors=spec.errors, sets=spec.sets, seed=spec.seed,
                    tracker_points=spec.tracker_points, plan=plan)
     rig_used = plan.apply_to(rig) if plan else rig
@@ -65,30 +88,87 @@ def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)      # the parent handles Ctrl-C and stops the pool
 
 
-def run(specs: list[TrialSpec], *, workers: int = 1, progress: Callable[[int, int], None] | None = None) -> list[dict]:
-    """Run every trial; rows sorted by (seed, method order)."""
-    done = 0
-    out: list[list[dict]] = [None] * len(specs)  # type: ignore[list-item]
-    if workers <= 1:
-        for i, spec in enumerate(specs):
-            out[i] = run_trial(spec)
-            done += 1
+def run(specs: list[TrialSpec], *, workers: int = 1, progress: Callable[[int, int], None] | None = None,
+        dask: str | None = None) -> list[dict]:
+    """Run every trial; rows sorted by (seed, method order).
+
+    ``dask``: the address of a running Dask scheduler (e.g. ``tcp://10.0.0.5:8786``): the trials
+    run on its workers (which need the same perigon installed) instead of ``workers`` local
+    processes. The rows are the same either way.
+    """
+    if dask is not None:
+        out = _run_dask(specs, dask, progress)
+    elif workers <= 1:
+        out = []
+        for spec in specs:
+            out.append(run_trial(spec))
             if progress:
-                progress(done, len(specs))
+                progress(len(out), len(specs))
     else:
-        pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
+        out = _run_pool(specs, workers, progress)
+    return [r for rows in out for r in rows]
+
+
+def _run_pool(specs: list[TrialSpec], workers: int, progress) -> list[list[dict]]:
+    out: list[list[dict]] = [None] * len(specs)  # type: ignore[list-item]
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
+    try:
+        chunk = max(1, min(16, len(specs) // (8 * workers)))
+        for i, rows in enumerate(pool.map(run_trial, specs, chunksize=chunk)):
+            out[i] = rows
+            if progress:
+                progress(i + 1, len(specs))
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return out
+
+
+def _perigon_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+class DaskError(RuntimeError):
+    """The Dask cluster cannot run the trials (not reachable, or without the same perigon)."""
+
+
+def _run_dask(specs: list[TrialSpec], address: str, progress) -> list[list[dict]]:
+    """Trials as Dask tasks on an existing cluster, gathered in trial order."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise DaskError("--dask needs the 'distributed' package: pip install 'perigon[dask]'") from None
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise DaskError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    with client:
+        mine = _perigon_version()
         try:
-            chunk = max(1, min(16, len(specs) // (8 * workers)))
-            for i, rows in enumerate(pool.map(run_trial, specs, chunksize=chunk)):
-                out[i] = rows
-                done += 1
+            theirs = client.run(_perigon_version)
+        except Exception as exc:                                 # e.g. perigon not installed there
+            raise DaskError(f"the Dask workers at {address} cannot run perigon: {type(exc).__name__}: {exc}") from None
+        if not theirs:
+            raise DaskError(f"the Dask scheduler at {address} has no workers")
+        other = {w: v for w, v in theirs.items() if v != mine}
+        if other:
+            raise DaskError(f"the Dask workers run another perigon ({sorted(set(other.values()))}; this is {mine}): "
+                            "results would not be comparable")
+        futures = client.map(run_trial, specs, pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        out: list[list[dict]] = [None] * len(specs)  # type: ignore[list-item]
+        try:
+            for done, fut in enumerate(as_completed(futures, loop=client.loop), start=1):
+                out[index[fut.key]] = fut.result()
                 if progress:
                     progress(done, len(specs))
         except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+            client.cancel(futures)
             raise
-        pool.shutdown(wait=True)
-    return [r for rows in out for r in rows]
+    return out
 
 
 def summary(rows: Iterable[dict], methods: tuple[str, ...]) -> list[dict]:

@@ -4,9 +4,9 @@ from __future__ import annotations
 import click
 
 
-@click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool and report, "
-                    "per method, the median and 95th percentile of the registered validation error (mm). "
-                    "Writes DIR/montecarlo.csv, montecarlo-summary.csv and montecarlo.png.")
+@click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool (or on a Dask "
+                    "cluster, --dask) and report, per method, the median and 95th percentile of the registered "
+                    "validation error (mm). Writes DIR/montecarlo.csv, montecarlo-summary.csv and montecarlo.png.")
 @click.option("--trials", type=click.IntRange(1, 1_000_000), required=True, help="Number of trials (seeds).")
 @click.option("--workers", type=click.IntRange(1, 256), default=None, help="Worker processes (default: CPU count).")
 @click.option("--out", "out", default="perigon-montecarlo", show_default=True, type=click.Path(file_okay=False),
@@ -21,7 +21,17 @@ import click
 @click.option("--rig", "rig_path", type=click.Path(dir_okay=False), default=None, help="Rig TOML.")
 @click.option("--force", is_flag=True, help="Write into --out even if it holds files and is not a montecarlo "
                                             "folder (files of the same names are replaced, others kept).")
-def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_path, rig_path, force) -> None:
+@click.option("--errors", type=click.Choice(["paper-table1", "random", "none"]), default="paper-table1",
+              show_default=True,
+              help="True robot of each trial: paper-table1 (the paper's Table 1 errors, the same robot in every "
+                   "trial), random (a new robot per trial from the random-robot distribution: every DH length "
+                   "+-0.3 mm, every angle +-0.05 deg, uniform, drawn from the trial's seed), or none.")
+@click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
+              help="Run the trials on an existing Dask cluster, given its scheduler address (e.g. "
+                   "tcp://10.0.0.5:8786), instead of local worker processes. The workers need the same perigon "
+                   "(pip install 'perigon[dask]'); the results are identical to the local pool's for the same seeds.")
+def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_path, rig_path, force, errors,
+               dask_address) -> None:
     import os
     import sys
     import time
@@ -29,8 +39,10 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
 
     from ..calibrate import METHODS
     from ..errors import InputError
-    from ..montecarlo import TrialSpec, figure, run, summary, summary_csv, to_csv
+    from ..montecarlo import DaskError, TrialSpec, figure, run, summary, summary_csv, to_csv
+    from ..plan import load_plan
     from ..preflight import check_output_folder, claim_output_folder
+    from ..rig import default_rig, load_rig
     from ..report import write_report_folder
     from ._common import format_table
 
@@ -42,19 +54,16 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
     for p in (plan_path, rig_path):
         if p and not Path(p).exists():
             raise InputError("file not found", path=p)
-    if rig_path or plan_path:           # every input checked here, before any worker starts
-        from ..plan import load_plan
-        from ..rig import default_rig, load_rig
-
-        rig = load_rig(rig_path) if rig_path else default_rig()
-        if plan_path:
-            load_plan(plan_path, n_placements=len(rig.placements))
+    # every input read here, before any worker starts; the trials carry the rig and plan, not files
+    rig = load_rig(rig_path) if rig_path else default_rig()
+    plan = load_plan(plan_path, n_placements=len(rig.placements)) if plan_path else None
     claim_output_folder(out, "montecarlo", None, inputs=[plan_path, rig_path], force=force)
     workers = workers or os.cpu_count() or 1
-    specs = [TrialSpec(seed=seed + i, methods=names, sets=sets, tracker_points=tracker_points,
-                       plan_path=plan_path, rig_path=rig_path) for i in range(trials)]
+    specs = [TrialSpec(seed=seed + i, methods=names, sets=sets, tracker_points=tracker_points, errors=errors,
+                       rig=rig, plan=plan) for i in range(trials)]
+    where = f"Dask cluster {dask_address}" if dask_address else f"{workers} workers"
     t0 = time.perf_counter()
-    with click.progressbar(length=trials, label=f"trials ({workers} workers)", file=sys.stderr,
+    with click.progressbar(length=trials, label=f"trials ({where})", file=sys.stderr,
                            show_eta=True) as bar:
         last = [0]
 
@@ -62,7 +71,10 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
             bar.update(done - last[0])
             last[0] = done
 
-        rows = run(specs, workers=workers, progress=progress)
+        try:
+            rows = run(specs, workers=workers, progress=progress, dask=dask_address)
+        except DaskError as exc:
+            raise InputError(f"--dask: {exc}") from None
     elapsed = time.perf_counter() - t0
     summ = summary(rows, names)
     files = {"montecarlo.csv": to_csv(rows), "montecarlo-summary.csv": summary_csv(summ),
@@ -71,7 +83,8 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
     write_report_folder(out, files)
     table = [[e["method"], e["trials"], e["before_mean_mm_median"], e["after_mean_mm_median"], e["after_mean_mm_p95"],
               e["after_max_mm_median"], e["after_max_mm_p95"], f"{e['reduction_pct_median']:.1f}"] for e in summ]
-    click.echo(f"{trials} trials in {elapsed:.1f} s with {workers} workers; registered validation error (mm)")
+    click.echo(f"{trials} trials in {elapsed:.1f} s on {where} (true robot: {errors}); "
+               "registered validation error (mm)")
     click.echo(format_table(["method", "trials", "before mean", "after mean (median)", "after mean (p95)",
                              "after max (median)", "after max (p95)", "reduction % (median)"], table,
                             floatfmt="{:.4f}"))
