@@ -113,10 +113,16 @@ def test_dask_cluster_gives_the_local_pool_rows(tmp_path):
         remote = run(specs, dask=cluster.scheduler_address, progress=lambda d, t: seen.append((d, t)))
         assert remote == local
         assert seen[-1] == (5, 5)
+        # the command in its own process, as a user runs it (an in-process main() stops every
+        # multiprocessing child on leaving: the cluster's workers too)
         a, b = tmp_path / "local", tmp_path / "dask"
         common = ["--trials", "3", "--methods", "pec,radius", "--sets", "2", "--tracker-points", "10"]
-        assert main(["montecarlo", "--workers", "2", "--out", str(a)] + common) == 0
-        assert main(["montecarlo", "--dask", cluster.scheduler_address, "--out", str(b)] + common) == 0
+        res = subprocess.run([sys.executable, "-c", "import sys; from perigon.cli import main; sys.exit(main())",
+                              "montecarlo", "--dask", cluster.scheduler_address, "--out", str(b)] + common,
+                             capture_output=True, text=True, timeout=300)
+        assert res.returncode == 0, res.stderr
+        assert f"on Dask cluster {cluster.scheduler_address}" in res.stdout
+    assert main(["montecarlo", "--workers", "2", "--out", str(a)] + common) == 0
     assert (a / "montecarlo.csv").read_bytes() == (b / "montecarlo.csv").read_bytes()
     assert (a / "montecarlo-summary.csv").read_bytes() == (b / "montecarlo-summary.csv").read_bytes()
 
