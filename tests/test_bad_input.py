@@ -88,6 +88,34 @@ def _drop_nominal_joint(text: str) -> str:
     return head + marker + rest
 
 
+def _on_a_line(text: str) -> str:
+    """Tracker points whose positions all lie on one straight line (joints unchanged)."""
+    rows = lines_of(text)
+    out = [rows[0]]
+    for k, r in enumerate(rows[1:]):
+        cells = r.split(",")
+        cells[-3:] = [f"{300 + 10 * k:.6f}", f"{-50 + 5 * k:.6f}", f"{400 + 2 * k:.6f}"]
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+def _positions_of(text: str, robot_name: str) -> str:
+    """Tracker points whose positions are another robot's flange at the same joints."""
+    import numpy as np
+
+    from perigon.model import load_robot
+
+    other = load_robot(robot_name)
+    rows = lines_of(text)
+    out = [rows[0]]
+    for r in rows[1:]:
+        cells = r.split(",")
+        p = other.fk(np.radians([[float(c) for c in cells[:6]]]))[0, :3, 3]
+        cells[-3:] = [f"{v:.6f}" for v in p]
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
 def truncate(text: str, keep_fraction: float = 0.6) -> str:
     """Cut the file in the middle of a line, as an interrupted copy would."""
     cut = int(len(text) * keep_fraction)
@@ -250,6 +278,10 @@ CASES: dict[str, Case] = {
                                      "look like metres"),
     "robot-alpha-in-radians": robot(sub("alpha = 90.0", "alpha = 1.5707963"), "joint 1: alpha .* radians"),
     "robot-theta-in-radians": robot(sub("theta = 90.0", "theta = 1.570796"), "joint 2: theta .* radians"),
+    # issue 17: radians with 3 (and 2) decimals slipped through to "first pose unreachable"
+    "robot-alpha-in-radians-3-decimals": robot(sub("alpha = 90.0", "alpha = 1.571"), "joint 1: alpha .* radians"),
+    "robot-alpha-in-radians-2-decimals": robot(sub("alpha = 90.0", "alpha = 1.57"), "joint 1: alpha .* radians"),
+    "robot-theta-in-radians-3-decimals": robot(sub("theta = 90.0", "theta = 3.142"), "joint 2: theta .* radians"),
     # ---- tracker.csv (validate reads it)
     "tracker-missing": tracker(None, "file not found"),
     "tracker-empty": tracker(lambda t: "", "empty"),
@@ -271,6 +303,9 @@ CASES: dict[str, Case] = {
                                      row=4, column="q1"),
     "tracker-one-point": tracker(lambda t: keep_rows(t, lambda i, r: i == 2), "only 1 tracker point"),
     "tracker-two-points": tracker(lambda t: keep_rows(t, lambda i, r: i <= 3), "only 2 tracker point"),
+    # issue 17: collinear points leave the registration undetermined; another robot's points
+    "tracker-collinear": tracker(lambda t: _on_a_line(t), "lie on one line", column="x,y,z"),
+    "tracker-of-another-robot": tracker(lambda t: _positions_of(t, "ur5e"), "(?i)do not fit er3b-c30.*mm RMS"),
     # ---- tracker-calibration.csv (calibrate --method tracker reads it)
     "tracker-cal-missing": tracker_cal(None, "missing tracker calibration points"),
     "tracker-cal-nan": tracker_cal(lambda t: set_cell(t, 3, "q5", "nan"), "not a finite number", row=3,
@@ -314,6 +349,15 @@ CASES: dict[str, Case] = {
                                     "set 1, target 1: standoff_mm .*metres"),
     "plan-huge-integer": plan(sub("roll_deg = -90.0", "roll_deg = -9" + "0" * 400), "roll_deg must be a finite"),
     "plan-huge-placement": plan(sub("placement = 1", "placement = 1" + "0" * 5000), "placement must be|malformed"),
+    # issue 17: joint hints for another number of joints (was exit 1, not naming plan.toml)
+    "plan-q-hint-5-joints": plan(sub('wrist = "default"', 'wrist = "default"\nq_hint_deg = [0.0, 10.0, 20.0, 0.0, 30.0]'),
+                                 "set 1, station O: q_hint_deg has 5 joint angles, ER3B-C30 has 6"),
+    # issue 17: a rig naming another robot than --robot
+    "rig-another-robot": Case("rig.toml", sub('robot = "er3b-c30"', 'robot = "abb-irb120"'), "calibrate-pec-robot",
+                              ("names robot 'abb-irb120', but --robot is 'er3b-c30'",)),
+    # issue 17: a model of another robot than --nominal
+    "model-of-another-robot": Case("calibrated.toml", lambda t: t, "validate-nominal",
+                                   ("is a model of another robot .* than --nominal ur5e",)),
     # end of corpus
 }
 
@@ -322,6 +366,10 @@ def _argv(case: Case, d: Path) -> list[str]:
     f = str(d / case.file)
     if case.command == "calibrate-pec":
         return ["calibrate", str(d), "--method", "pec", "--out", str(d / "out.toml")]
+    if case.command == "calibrate-pec-robot":
+        return ["calibrate", str(d), "--method", "pec", "--robot", "er3b-c30", "--out", str(d / "out.toml")]
+    if case.command == "validate-nominal":
+        return ["validate", str(d / "calibrated.toml"), str(d / "tracker.csv"), "--nominal", "ur5e"]
     if case.command == "calibrate-tracker":
         return ["calibrate", str(d), "--method", "tracker", "--out", str(d / "out.toml")]
     if case.command == "fk":

@@ -117,7 +117,7 @@ def test_compensation_reaches_targets_that_the_nominal_controller_misses(setup, 
     far = table[20]
     assert far["status"] == "unreachable"
     assert all(far[c] == "" for c in result_columns(6)[7:-1])
-    assert "row 21: unreachable" in captured.err
+    assert "row 22: unreachable" in captured.err          # its row in the file, the header being row 1
     assert "1 unreachable" in captured.out
 
 
@@ -191,11 +191,15 @@ def test_refuses_to_overwrite_an_input(setup, capsys):
     ("", ["empty"]),
     ("x,y,z,roll,pitch,yaw\n", ["no targets"]),
     ("x,y,z,roll,pitch\n1,2,3,4,5\n", ["column 'yaw'", "missing column"]),
-    ("x,y,z,roll,pitch,yaw\n400,0,500,0,0,0\n400,abc,500,0,0,0\n", ["row 2", "column 'y'", "not a number"]),
-    ("x,y,z,roll,pitch,yaw\n400,0,nan,0,0,0\n", ["row 1", "column 'z'", "finite"]),
-    ("x,y,z,roll,pitch,yaw\n400,0,500,inf,0,0\n", ["row 1", "column 'roll'", "finite"]),
-    ("x,y,z,roll,pitch,yaw\n400,0,500,0,,0\n", ["row 1", "column 'pitch'", "empty cell"]),
-    ("x,y,z,roll,pitch,yaw\n400,0,500,0,0\n", ["row 1", "expected 6 cells"]),
+    # rows count the header as row 1, blank lines counted (issue 17: as every other reader)
+    ("x,y,z,roll,pitch,yaw\n400,0,500,0,0,0\n400,abc,500,0,0,0\n", ["row 3", "column 'y'", "not a number"]),
+    ("x,y,z,roll,pitch,yaw\n\n400,0,500,0,0,0\n\n400,abc,500,0,0,0\n", ["row 5", "column 'y'", "not a number"]),
+    ("x,y,z,roll,pitch,yaw\n400,0,nan,0,0,0\n", ["row 2", "column 'z'", "finite"]),
+    ("x,y,z,roll,pitch,yaw\n400,0,500,inf,0,0\n", ["row 2", "column 'roll'", "finite"]),
+    ("x,y,z,roll,pitch,yaw\n400,0,500,0,,0\n", ["row 2", "column 'pitch'", "empty cell"]),
+    ("x,y,z,roll,pitch,yaw\n400,0,500,0,0\n", ["row 2", "has 5 fields, the header has 6"]),
+    # targets in metres (issue 17)
+    ("x,y,z,roll,pitch,yaw\n0.4,0,0.5,0,0,0\n0.35,0.1,0.45,0,0,0\n", ["row 2", "column 'x'", "look like metres"]),
 ])
 def test_bad_targets_csv(tmp_path, capsys, text, expect):
     model_file = tmp_path / "m.toml"
@@ -216,3 +220,36 @@ def test_read_targets_ignores_extra_columns_and_blank_lines(tmp_path):
     path = tmp_path / "t.csv"
     path.write_text("name, yaw,pitch,roll,z,y,x\nA,3,2,1,30,20,10\n\nB,6,5,4,60,50,40\n")
     np.testing.assert_array_equal(read_targets(path), [[10, 20, 30, 1, 2, 3], [40, 50, 60, 4, 5, 6]])
+
+
+def test_a_target_at_a_shoulder_singularity_is_named_near_singular_not_unreachable(tmp_path, capsys):
+    """Issue 17: the wrist centre on axis 1 (a shoulder singularity) was reported 'unreachable, best
+    attempt misses by 0.000 mm': the solver converges slowly there and stopped just short of its 1e-7 mm
+    tolerance."""
+    from scipy.optimize import minimize_scalar
+
+    from perigon.poses import xyzrpy_from_pose
+
+    robot = load_robot("er3b-c30")
+
+    def conditioning(q2_deg: float) -> float:
+        jac = robot.joint_jacobian(np.radians([[10.0, q2_deg, 0.0, 40.0, 30.0, 10.0]]))[0]
+        jac[3:] *= 1000.0
+        sv = np.linalg.svd(jac, compute_uv=False)
+        return sv[-1] / sv[0]
+
+    q2 = minimize_scalar(conditioning, bounds=(35.0, 48.0), method="bounded", options={"xatol": 1e-10}).x
+    assert conditioning(q2) < 1e-6                          # really singular
+    q = np.radians([[10.0, q2, 0.0, 40.0, 30.0, 10.0]])
+    pose = xyzrpy_from_pose(robot.fk(q))[0]
+    pose[3:] = np.degrees(pose[3:])
+    targets = tmp_path / "targets.csv"
+    targets.write_text("x,y,z,roll,pitch,yaw\n" + ",".join(repr(float(v)) for v in pose) + "\n")
+    out = tmp_path / "out.csv"
+    assert main(["compensate", "er3b-c30", str(targets), "--out", str(out), "--nominal", "er3b-c30"]) == 0
+    err = capsys.readouterr().err
+    assert f"{targets}, row 2: reached, but near a singularity" in err and "unreachable" not in err
+    row = next(csv.DictReader(out.open()))
+    assert row["status"] == "near_singular"
+    got = np.radians([[float(row[f"q{j}"]) for j in range(1, 7)]])
+    assert np.linalg.norm(robot.fk(got)[0, :3, 3] - pose[:3]) < 1e-3

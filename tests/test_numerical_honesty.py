@@ -136,7 +136,7 @@ def test_compensate_reports_near_singular_targets(tmp_path, capsys):
     out = tmp_path / "out.csv"
     code, text, err = run(capsys, "compensate", str(model_file), str(targets), "--out", str(out))
     assert code == 0
-    assert err.splitlines() == [f"perigon: warning: {targets}, row 1: reached, but near a singularity "
+    assert err.splitlines() == [f"perigon: warning: {targets}, row 2: reached, but near a singularity "
                                 "(joint angles ill-conditioned)"]
     assert "1 ok, 1 near_singular, 0 unreachable" in text
     with open(out, newline="") as fh:

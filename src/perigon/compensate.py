@@ -13,8 +13,6 @@ R = Rz(yaw) Ry(pitch) Rx(roll), fixed-axis XYZ (see `perigon.poses`).
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .fileio import read_input_text
 from .model import RobotModel, builtin_names, load_robot
 from .poses import xyzrpy_from_pose
 
@@ -47,6 +44,14 @@ class Compensation:
     status: np.ndarray
     position_error_mm: np.ndarray
     rotation_error_rad: np.ndarray
+    #: (N,) True where the (best) joint angles are at or near a singular configuration
+    singular: np.ndarray | None = None
+
+
+#: a target the inverse kinematics misses by less than this, at a singular configuration (where it
+#: converges slowly), is reached: far below any robot's repeatability (mm, rad)
+REACHED_AT_SINGULARITY_MM = 1e-4
+REACHED_AT_SINGULARITY_RAD = 1e-6
 
 
 def seed_configurations(model: RobotModel, count: int, seed: int = 0) -> np.ndarray:
@@ -90,14 +95,19 @@ def compensate(calibrated: RobotModel, nominal: RobotModel, targets: np.ndarray,
     start = np.where(found.any(axis=0)[:, None], q_nom[best, np.arange(big_n)], seeds[0])
 
     cal = calibrated.ik(targets, start, seed=seed)
-    status = np.where(cal.success, np.where(cal.near_singular, "near_singular", "ok"), "unreachable")
-    q = np.where(cal.success[:, None], cal.q, np.nan)
+    # at a singularity the damped solver converges slowly and may stop just short of its (very tight)
+    # tolerance: such a target is reached, at a singular configuration, not unreachable
+    reached = cal.success | (cal.near_singular & (cal.position_error_mm < REACHED_AT_SINGULARITY_MM)
+                             & (cal.rotation_error_rad < REACHED_AT_SINGULARITY_RAD)
+                             & calibrated.within_limits(cal.q))
+    status = np.where(reached, np.where(cal.near_singular, "near_singular", "ok"), "unreachable")
+    q = np.where(reached[:, None], cal.q, np.nan)
     command = np.full((big_n, 4, 4), np.nan)
-    if cal.success.any():
-        command[cal.success] = nominal.fk(cal.q[cal.success])
+    if reached.any():
+        command[reached] = nominal.fk(cal.q[reached])
     return Compensation(q=q, command=command, status=status.astype(object),
                         position_error_mm=cal.position_error_mm,
-                        rotation_error_rad=cal.rotation_error_rad)
+                        rotation_error_rad=cal.rotation_error_rad, singular=np.asarray(cal.near_singular))
 
 
 def nominal_for(calibrated: RobotModel, model_path: str | Path | None,
@@ -136,42 +146,47 @@ def nominal_for(calibrated: RobotModel, model_path: str | Path | None,
 
 def read_targets(path: str | Path) -> np.ndarray:
     """Targets (N, 6) from a CSV with columns x, y, z [mm], roll, pitch, yaw [deg] (other columns
-    are ignored). Rows are numbered from 1 after the header; blank lines are skipped. Any
-    problem is an InputError naming the file, row and column."""
+    are ignored); see `read_targets_with_rows`."""
+    return read_targets_with_rows(path)[0]
+
+
+#: targets whose every position is within this many "mm" of the base origin are in metres (a flange
+#: cannot be inside the robot's base)
+METRES_LIKE_MM = 5.0
+
+
+def read_targets_with_rows(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(targets (N, 6), their row numbers (N,)): as every perigon reader, rows count the header as
+    row 1 and blank lines are skipped but counted (`perigon.csvread`). Any problem is an InputError
+    naming the file, row and column; positions that look like metres are refused."""
+    from .csvread import CsvInput
+
     src = str(path)
-    text = read_input_text(path, "a CSV file")
-    try:
-        records = [r for r in csv.reader(io.StringIO(text)) if any(c.strip() for c in r)]
-    except csv.Error as exc:
-        raise InputError(f"malformed CSV: {exc}", path=src) from None
-    header = [c.strip() for c in records[0]]
-    for col in TARGET_COLUMNS:
-        if col not in header:
-            raise InputError(f"missing column (the header must have {','.join(TARGET_COLUMNS)}; "
-                             f"it has {','.join(header)})", path=src, column=col)
-        if header.count(col) > 1:
-            raise InputError("column appears more than once in the header", path=src, column=col)
-    index = [header.index(col) for col in TARGET_COLUMNS]
-    rows = records[1:]
-    if not rows:
-        raise InputError("no targets: the file has a header but no rows", path=src)
-    out = np.empty((len(rows), 6))
-    for i, cells in enumerate(rows):
-        if len(cells) != len(header):
-            raise InputError(f"expected {len(header)} cells like the header, got {len(cells)}",
-                             path=src, row=i + 1)
-        for k, (col, c) in enumerate(zip(TARGET_COLUMNS, index)):
-            cell = cells[c].strip()
-            if not cell:
-                raise InputError("empty cell", path=src, row=i + 1, column=col)
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(f"not a number: {cell!r}", path=src, row=i + 1, column=col) from None
-            if not math.isfinite(v):
-                raise InputError(f"not a finite number: {cell!r}", path=src, row=i + 1, column=col)
-            out[i, k] = v
-    return out
+    with CsvInput(path) as csv_in:
+        header = csv_in.header
+        for col in TARGET_COLUMNS:
+            if col not in header:
+                raise InputError(f"missing column (the header must have {','.join(TARGET_COLUMNS)}; "
+                                 f"it has {','.join(header)})", path=src, column=col)
+            if header.count(col) > 1:
+                raise InputError("column appears more than once in the header", path=src, column=col)
+        try:
+            got = csv_in.read(list(TARGET_COLUMNS), blank_ok=TARGET_COLUMNS)
+        except InputError as exc:
+            if "no data rows" in str(exc):
+                raise InputError("no targets: the file has a header but no rows", path=src) from None
+            raise
+    rows, out = got.rows, got.num
+    blank = np.isnan(out)
+    if blank.any():
+        i, j = (int(v) for v in np.argwhere(blank)[0])
+        raise InputError("empty cell", path=src, row=int(rows[i]), column=TARGET_COLUMNS[j])
+    if np.all(np.linalg.norm(out[:, :3], axis=1) < METRES_LIKE_MM):
+        i = int(np.argmax(np.linalg.norm(out[:, :3], axis=1)))
+        raise InputError(f"every target position is within {METRES_LIKE_MM:g} mm of the robot base (the largest "
+                         f"{np.linalg.norm(out[i, :3]):.4g} here): these look like metres; targets hold mm",
+                         path=src, row=int(rows[i]), column="x")
+    return out, rows
 
 
 def result_columns(n_joints: int) -> list[str]:

@@ -23,11 +23,13 @@ import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from .errors import InputError
-from .fileio import atomic_write_text, read_input_text
+from .csvread import Columns, CsvInput, clip, to_float
+from .fileio import atomic_write_text
 from .rig import STATIONS
 
 MEAS_HEADER = ["set", "station", "pose", "q1", "q2", "q3", "q4", "q5", "q6", "u", "v"]
@@ -140,77 +142,24 @@ class DistanceSamples:
 # ---------------------------------------------------------------------- reading
 
 
-def _read_rows(path: str | Path, required: list[str], *, exact_prefix: bool) -> tuple[list[str], list[list[str]]]:
-    path = Path(path)
-    text = read_input_text(path, "a CSV file")
-    reader = csv.reader(io.StringIO(text))
-    rows = []
-    try:
-        for r in reader:
-            if any("\n" in c or "\r" in c for c in r):
-                # a quote opened a field that ran over line ends: row numbers would no longer be lines
-                raise InputError("a quoted field runs over a line end (unbalanced quote?)", path=str(path),
-                                 row=len(rows) + 1)
-            rows.append(r)
-    except csv.Error as exc:
-        raise InputError(f"malformed CSV: {exc}", path=str(path), row=len(rows) + 1) from None
-    header = [h.strip() for h in rows[0]]
-    shown = _clip(",".join(header))
-    if exact_prefix:
-        if header[:len(required)] != required:
-            raise InputError(f"header must start with {','.join(required)}; got {shown}", path=str(path), row=1)
-    else:
-        missing = [c for c in required if c not in header]
-        if missing:
-            raise InputError(f"missing column(s) {', '.join(missing)}; header is {shown}", path=str(path), row=1)
-    if len(set(header)) != len(header):
-        dup = sorted({h for h in header if header.count(h) > 1})
-        raise InputError(f"duplicated column name(s) {', '.join(dup)}", path=str(path), row=1)
-    body = [r for r in rows[1:] if any(c.strip() for c in r)]
-    if not body:
-        raise InputError("no data rows after the header", path=str(path))
-    return header, rows
-
-
 def _clip(text: str, limit: int = 120) -> str:
-    """Text for a one-line message: at most ``limit`` characters, control characters escaped."""
-    text = text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+    return clip(text, limit)
 
 
 def _float(cell: str, path: str, row: int, column: str) -> float:
-    try:
-        v = float(cell)
-    except ValueError:
-        raise InputError(f"not a number: {_clip(repr(cell), 40)}", path=path, row=row, column=column) from None
-    if not math.isfinite(v):
-        raise InputError(f"not a finite number: {_clip(repr(cell), 40)}", path=path, row=row, column=column)
-    return v
+    return to_float(cell, path, row, column)
 
 
-def _int(cell: str, path: str, row: int, column: str) -> int:
-    v = _float(cell, path, row, column)
-    if v != int(v):
-        raise InputError(f"must be a whole number, got {_clip(repr(cell), 40)}", path=path, row=row, column=column)
-    return int(v)
-
-
-def _numeric_table(path: str, header: list[str], rows: list[list[str]], columns: list[str]):
-    """Parse the named columns of every non-blank data row; returns (line numbers, array)."""
-    idx = [header.index(c) for c in columns]
-    lines, data = [], []
-    for lineno, r in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in r):
-            continue
-        if len(r) < len(header):
-            raise InputError(f"has {len(r)} fields, the header has {len(header)} (truncated row?)",
-                             path=path, row=lineno)
-        if any(c.strip() for c in r[len(header):]):
-            raise InputError(f"has {len(r)} fields, the header has {len(header)} (a decimal comma, "
-                             "or a stray separator?)", path=path, row=lineno)
-        data.append([_float(r[i].strip(), path, lineno, c) for i, c in zip(idx, columns)])
-        lines.append(lineno)
-    return np.array(lines), np.array(data, dtype=float)
+def _first_bad(checks: list[tuple[np.ndarray, Callable[[int], InputError]]]) -> None:
+    """Raise the error of the earliest row (file order) failing any check; within a row, the
+    first check in list order. ``checks``: (bad mask over rows, index -> InputError)."""
+    best, make = None, None
+    for mask, err in checks:
+        hits = np.flatnonzero(mask)
+        if hits.size and (best is None or hits[0] < best):
+            best, make = int(hits[0]), err
+    if make is not None:
+        raise make(best)
 
 
 def check_degrees(q_deg: np.ndarray, path: str, lines: np.ndarray, n_joints: int = 6) -> None:
@@ -226,100 +175,161 @@ def check_degrees(q_deg: np.ndarray, path: str, lines: np.ndarray, n_joints: int
 
 
 def read_measurements(path: str | Path, n_joints: int = 6, *, raw_scale_mm: float = DEFAULT_RAW_SCALE_MM,
-                      partial: bool = False) -> Measurements:
+                      partial: bool = False, upto: int | None = None) -> Measurements:
     """Read and check a measurements CSV (see module docstring); ``raw_scale_mm`` converts raw PSD
     outputs (rows with u, v blank) to a reading in mm. ``partial=True`` accepts sets that are not
-    complete yet (a session being acquired or resumed); every other check still applies."""
+    complete yet (a session being acquired or resumed); every other check still applies.
+    ``upto``: read only the first ``upto`` bytes (a file whose torn last line is left out).
+
+    The header is checked first; the rows are read in chunks (`perigon.csvread`), so a wrong file
+    is refused at once and a large one is read in memory proportional to its numbers."""
     path = str(path)
-    header, rows = _read_rows(path, MEAS_HEADER[:3] + [f"q{j + 1}" for j in range(n_joints)] + ["u", "v"],
-                              exact_prefix=True)
     qcols = [f"q{j + 1}" for j in range(n_joints)]
-    sets, stations, poses, places, times, lines = [], [], [], [], [], []
-    i_set, i_sta, i_pose = header.index("set"), header.index("station"), header.index("pose")
-    i_pl = header.index("placement") if "placement" in header else None
-    i_t = header.index("time_s") if "time_s" in header else None
-    raw_present = [c for c in RAW_PSD_COLUMNS if c in header]
-    if raw_present and len(raw_present) != len(RAW_PSD_COLUMNS):
-        missing = [c for c in RAW_PSD_COLUMNS if c not in header]
-        raise InputError(f"raw PSD columns come as a set: {', '.join(RAW_PSD_COLUMNS)}; missing "
-                         f"{', '.join(missing)}", path=path, row=1)
-    line_nums, qnum = _numeric_table(path, header, rows, qcols)
-    uv_rows = [_reading(rows[k - 1], header, path, int(k), bool(raw_present), raw_scale_mm) for k in line_nums]
-    num = np.column_stack((qnum, np.array(uv_rows, dtype=float)))
-    for lineno in line_nums:
-        r = rows[lineno - 1]
-        s = _int(r[i_set].strip(), path, lineno, "set")
-        if s < 1:
-            raise InputError(f"set must be an integer from 1, got {_clip(repr(r[i_set]), 40)}", path=path, row=lineno,
-                             column="set")
-        st = r[i_sta].strip().upper()
-        if st not in STATIONS:
-            raise InputError(f"station must be O, A, B, C or D, got {_clip(repr(r[i_sta]), 40)}", path=path, row=lineno,
-                             column="station")
-        p = _int(r[i_pose].strip(), path, lineno, "pose")
-        if p not in (1, 2):
-            raise InputError(f"pose must be 1 or 2, got {_clip(repr(r[i_pose]), 40)}", path=path, row=lineno, column="pose")
-        pl = 1
-        if i_pl is not None and r[i_pl].strip():
-            pl = _int(r[i_pl].strip(), path, lineno, "placement")
-            if pl < 1:
-                raise InputError("placement counts from 1", path=path, row=lineno, column="placement")
-        t = math.nan
-        if i_t is not None and r[i_t].strip():
-            t = _float(r[i_t].strip(), path, lineno, "time_s")
-        sets.append(s), stations.append(STATIONS.index(st)), poses.append(p), places.append(pl - 1)
-        times.append(t), lines.append(lineno)
-    q_deg, uv = num[:, :n_joints], num[:, n_joints:]
-    check_degrees(q_deg, path, line_nums, n_joints)
-    m = Measurements(set=np.array(sets), station=np.array(stations), pose=np.array(poses),
-                     q=np.radians(q_deg), uv=uv, placement=np.array(places),
-                     time_s=np.array(times, dtype=float), rows=np.array(lines))
-    _check_structure(m, path, np.array(lines), complete=not partial)
+    with CsvInput(path, upto=upto) as src:
+        src.require(MEAS_HEADER[:3] + qcols + ["u", "v"], exact_prefix=True)
+        header = src.header
+        raw_present = [c for c in RAW_PSD_COLUMNS if c in header]
+        if raw_present and len(raw_present) != len(RAW_PSD_COLUMNS):
+            missing = [c for c in RAW_PSD_COLUMNS if c not in header]
+            raise InputError(f"raw PSD columns come as a set: {', '.join(RAW_PSD_COLUMNS)}; missing "
+                             f"{', '.join(missing)}", path=path, row=1)
+        optional = [c for c in ("placement", "time_s") if c in header]
+        numeric = ["set", "pose", *qcols, "u", "v", *optional, *raw_present]
+        blank_ok = tuple(optional) + ("u", "v") + (tuple(RAW_PSD_COLUMNS) if raw_present else ())
+        cols = src.read(numeric, blank_ok=blank_ok, text=("station",), convert={"station": _station_codes})
+        lines = cols.rows
+        uv = _readings(src, cols, bool(raw_present), raw_scale_mm)
+        set_v, pose_v, station = cols.col("set"), cols.col("pose"), cols.text["station"].astype(np.int64)
+        place_v = cols.col("placement") if "placement" in optional else np.full(lines.size, np.nan)
+        time_v = cols.col("time_s") if "time_s" in optional else np.full(lines.size, np.nan)
+
+        def bad_cell(column: str, message: Callable[[str], str]) -> Callable[[int], InputError]:
+            def make(i: int) -> InputError:
+                cell = src.cell(int(lines[i]), column)
+                return InputError(message(cell), path=path, row=int(lines[i]), column=column)
+            return make
+
+        with np.errstate(invalid="ignore"):
+            whole_set = set_v == np.floor(set_v)
+            whole_pose = pose_v == np.floor(pose_v)
+            has_pl = ~np.isnan(place_v)
+            whole_pl = ~has_pl | (place_v == np.floor(place_v))
+        _first_bad([
+            (~whole_set, bad_cell("set", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+            (whole_set & ((set_v < 1) | (set_v > MAX_ID)),
+             bad_cell("set", lambda c: f"set must be an integer from 1, got {_clip(repr(c), 40)}")),
+            (station < 0, bad_cell("station", lambda c: f"station must be O, A, B, C or D, got {_clip(repr(c), 40)}")),
+            (~whole_pose, bad_cell("pose", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+            (whole_pose & (pose_v != 1) & (pose_v != 2),
+             bad_cell("pose", lambda c: f"pose must be 1 or 2, got {_clip(repr(c), 40)}")),
+            (~whole_pl, bad_cell("placement", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+            (has_pl & whole_pl & (place_v < 1), bad_cell("placement", lambda c: "placement counts from 1")),
+            (has_pl & whole_pl & (place_v > MAX_ID), bad_cell("placement", lambda c: f"placement {c} is no table "
+                                                                                        "placement")),
+        ])
+        q_deg = cols.num[:, 2:2 + n_joints]
+        check_degrees(q_deg, path, lines, n_joints)
+        placement = np.where(has_pl, place_v, 1.0).astype(np.int64) - 1
+        m = Measurements(set=set_v.astype(np.int64), station=station, pose=pose_v.astype(np.int64),
+                         q=np.radians(q_deg), uv=uv, placement=placement, time_s=time_v, rows=lines)
+        del cols
+        _check_structure(m, path, lines, complete=not partial)
     return m
 
 
-def _reading(r: list[str], header: list[str], path: str, row: int, raw: bool, scale: float) -> tuple[float, float]:
-    """(u, v) [mm] of one row: the u, v cells, or where both are blank the raw PSD outputs."""
-    cu, cv = r[header.index("u")].strip(), r[header.index("v")].strip()
-    if cu and cv:
-        return _float(cu, path, row, "u"), _float(cv, path, row, "v")
-    if cu or cv:
-        blank = "v" if cu else "u"
-        raise InputError("give both u and v (mm), or leave both blank and give sum_v, dx_v, dy_v", path=path,
-                         row=row, column=blank)
+def _station_codes(cells: np.ndarray) -> np.ndarray:
+    """Station index 0..4 (O, A, B, C, D; any case) of stripped cells; -1 for anything else."""
+    upper = np.char.upper(cells)
+    codes = np.full(cells.shape, -1, dtype=np.int8)
+    for k, name in enumerate(STATIONS):
+        codes[upper == name] = k
+    return codes
+
+
+def _readings(src: CsvInput, cols: Columns, raw: bool, scale: float) -> np.ndarray:
+    """(M, 2) PSD readings [mm]: the u, v cells, or where both are blank the raw PSD outputs
+    u = s dX / SUM, v = s dY / SUM."""
+    u, v = cols.col("u"), cols.col("v")
+    lines, path = cols.rows, src.path
+    nu, nv = np.isnan(u), np.isnan(v)
+
+    def one_blank(i: int) -> InputError:
+        return InputError("give both u and v (mm), or leave both blank and give sum_v, dx_v, dy_v", path=path,
+                          row=int(lines[i]), column="v" if not nu[i] else "u")
+
     if not raw:
-        raise InputError("no PSD reading: u is blank (give u and v in mm, or the raw columns sum_v, dx_v, dy_v)",
-                         path=path, row=row, column="u")
-    total, dx, dy = (_float(r[header.index(c)].strip(), path, row, c) for c in RAW_PSD_COLUMNS)
-    if total <= 0.0:
-        raise InputError(f"SUM = {total:g} V: no light on the detector, so no position can be computed", path=path,
-                         row=row, column="sum_v")
-    return scale * dx / total, scale * dy / total
+        def no_reading(i: int) -> InputError:
+            return InputError("no PSD reading: u is blank (give u and v in mm, or the raw columns sum_v, dx_v, "
+                              "dy_v)", path=path, row=int(lines[i]), column="u")
+
+        _first_bad([(nu ^ nv, one_blank), (nu & nv, no_reading)])
+        return np.column_stack((u, v))
+    total, dx, dy = cols.col("sum_v"), cols.col("dx_v"), cols.col("dy_v")
+    need = nu & nv
+
+    def raw_blank(name: str, values: np.ndarray) -> tuple[np.ndarray, Callable[[int], InputError]]:
+        return need & np.isnan(values), lambda i: InputError("not a number: ''", path=path, row=int(lines[i]),
+                                                              column=name)
+
+    def no_light(i: int) -> InputError:
+        return InputError(f"SUM = {total[i]:g} V: no light on the detector, so no position can be computed",
+                          path=path, row=int(lines[i]), column="sum_v")
+
+    with np.errstate(invalid="ignore"):
+        dark = need & ~np.isnan(total) & ~(total > 0.0)
+    _first_bad([(nu ^ nv, one_blank), raw_blank("sum_v", total), raw_blank("dx_v", dx), raw_blank("dy_v", dy),
+                (dark, no_light)])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.column_stack((np.where(need, scale * dx / total, u), np.where(need, scale * dy / total, v)))
+
+
+#: the largest set or placement number a file may hold (an int32; no session has more)
+MAX_ID = 2 ** 31 - 1
 
 
 def _check_structure(m: Measurements, path: str, lines: np.ndarray, complete: bool = True) -> None:
-    """Every set has stations O, A, B, C, D with poses 1 and 2, once each, on one placement."""
-    seen: dict[tuple[int, int, int], int] = {}
-    for i in range(len(m)):
-        key = (int(m.set[i]), int(m.station[i]), int(m.pose[i]))
-        if key in seen:
-            raise InputError(f"duplicate of row {seen[key]} (set {key[0]}, station {STATIONS[key[1]]}, "
-                             f"pose {key[2]})", path=path, row=int(lines[i]))
-        seen[key] = int(lines[i])
-    for s in np.unique(m.set):
-        rows = np.flatnonzero(m.set == s)
-        have = {(int(m.station[i]), int(m.pose[i])) for i in rows}
-        missing = [f"{STATIONS[k]}{p}" for k in range(5) for p in (1, 2) if (k, p) not in have]
-        if missing and complete:
-            only_one = all((k, 1) in have or (k, 2) in have for k in range(5))
-            what = ("has only one pose at some stations (each station needs poses 1 and 2)" if only_one
-                    else "is missing stations")
-            raise InputError(f"set {s} {what}: missing {', '.join(missing)} (station+pose); every set needs "
-                             "O, A, B, C and D, each at poses 1 and 2", path=path, row=int(lines[rows[0]]),
-                             column="pose" if only_one else "station")
-        if np.unique(m.placement[rows]).size != 1:
-            raise InputError(f"set {s} mixes table placements", path=path, row=int(lines[rows[0]]),
-                             column="placement")
+    """Every set has stations O, A, B, C, D with poses 1 and 2, once each, on one placement
+    (vectorised: a session of a million rows is checked in a fraction of a second)."""
+    n = len(m)
+    if n == 0:
+        return
+    sub = m.station * 2 + (m.pose - 1)                       # 0..9: (station, pose)
+    order = np.lexsort((sub, m.set))                         # stable: file order within a key
+    s_sorted, k_sorted = m.set[order], sub[order]
+    same = np.zeros(n, dtype=bool)
+    same[1:] = (s_sorted[1:] == s_sorted[:-1]) & (k_sorted[1:] == k_sorted[:-1])
+    if same.any():
+        start = np.maximum.accumulate(np.where(~same, np.arange(n), 0))
+        dups = np.flatnonzero(same)
+        later = order[dups]
+        j = int(np.argmin(later))
+        i, first = int(later[j]), int(order[start[dups[j]]])
+        key = (int(m.set[i]), STATIONS[int(m.station[i])], int(m.pose[i]))
+        raise InputError(f"duplicate of row {int(lines[first])} (set {key[0]}, station {key[1]}, "
+                         f"pose {key[2]})", path=path, row=int(lines[i]))
+    ids, first_row, pos = np.unique(m.set, return_index=True, return_inverse=True)
+    have = np.zeros((ids.size, 10), dtype=bool)
+    have[pos, sub] = True
+    lo = np.full(ids.size, np.iinfo(np.int64).max)
+    hi = np.full(ids.size, np.iinfo(np.int64).min)
+    np.minimum.at(lo, pos, m.placement)
+    np.maximum.at(hi, pos, m.placement)
+    incomplete = ~have.all(axis=1) if complete else np.zeros(ids.size, dtype=bool)
+    bad = incomplete | (lo != hi)
+    if not bad.any():
+        return
+    k = int(np.flatnonzero(bad)[0])
+    s, row = int(ids[k]), int(lines[first_row[k]])
+    if incomplete[k]:
+        hv = have[k].reshape(5, 2)
+        missing = [f"{STATIONS[st]}{p + 1}" for st in range(5) for p in (0, 1) if not hv[st, p]]
+        only_one = bool(hv.any(axis=1).all())
+        what = ("has only one pose at some stations (each station needs poses 1 and 2)" if only_one
+                else "is missing stations")
+        raise InputError(f"set {s} {what}: missing {', '.join(missing)} (station+pose); every set needs "
+                         "O, A, B, C and D, each at poses 1 and 2", path=path, row=row,
+                         column="pose" if only_one else "station")
+    raise InputError(f"set {s} mixes table placements", path=path, row=row, column="placement")
 
 
 def check_limits(q: np.ndarray, model, path: str, lines: np.ndarray | None) -> None:
@@ -365,18 +375,42 @@ MIN_TRACKER_POINTS = 3
 
 
 def read_tracker(path: str | Path, n_joints: int = 6, min_points: int = MIN_TRACKER_POINTS) -> TrackerPoints:
-    """Read a tracker CSV (header q1..q6,x,y,z; degrees and mm) of at least ``min_points`` rows."""
+    """Read a tracker CSV (header q1..q6,x,y,z; degrees and mm) of at least ``min_points`` rows; the
+    header is checked first and the rows are read in chunks (`perigon.csvread`)."""
     path = str(path)
     cols = [f"q{j + 1}" for j in range(n_joints)] + ["x", "y", "z"]
-    header, rows = _read_rows(path, cols, exact_prefix=False)
-    lines, num = _numeric_table(path, header, rows, cols)
+    with CsvInput(path) as src:
+        src.require(cols, exact_prefix=False)
+        got = src.read(cols)
+    lines, num = got.rows, got.num
     if len(lines) < min_points:
         raise InputError(f"only {len(lines)} tracker point(s); at least {min_points} are needed (a rigid "
                          "registration of the tracker frame is defined by 3 points)", path=path)
     check_degrees(num[:, :n_joints], path, lines, n_joints)
     _check_metres(num[:, n_joints:], num[:, :n_joints], path, "x")
     _check_duplicates(num, path, lines)
+    _check_spread(num[:, n_joints:], path, min_points)
     return TrackerPoints(q=np.radians(num[:, :n_joints]), xyz=num[:, n_joints:], rows=lines)
+
+
+#: tracker points whose positions stay within this distance (mm) of one line (or one point) do not
+#: determine a rigid registration: it can turn freely about that line
+COLLINEAR_MM = 1.0
+
+
+def _check_spread(xyz: np.ndarray, path: str, min_points: int) -> None:
+    """Refuse tracker positions that are (nearly) collinear: a registration of the tracker frame
+    needs points spanning a plane; along a line it is undetermined (turns freely about it)."""
+    if min_points < 3 or xyz.shape[0] < 3:
+        return
+    centred = xyz - xyz.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    spread = float(sv[1] / math.sqrt(xyz.shape[0]))            # RMS distance from the best-fit line
+    if spread < COLLINEAR_MM:
+        what = "one point" if sv[0] / math.sqrt(xyz.shape[0]) < COLLINEAR_MM else "one line"
+        raise InputError(f"the tracker positions lie on {what} (RMS {spread:.3g} mm off it): a registration of the "
+                         "tracker frame needs points that span a plane; measure poses spread over the workspace",
+                         path=path, column="x,y,z")
 
 
 def read_distance(path: str | Path, n_joints: int = 6) -> DistanceSamples:
@@ -384,16 +418,17 @@ def read_distance(path: str | Path, n_joints: int = 6) -> DistanceSamples:
     e.g. the controller's x, y, z, are ignored). Errors name the file, row and column."""
     path = str(path)
     cols = [f"q{j + 1}" for j in range(n_joints)] + ["L"]
-    header, rows = _read_rows(path, cols, exact_prefix=False)
-    lines, num = _numeric_table(path, header, rows, cols)
+    with CsvInput(path) as src:
+        src.require(cols, exact_prefix=False)
+        got = src.read(cols, text=tuple(cols[:n_joints]))
+    lines, num = got.rows, got.num
     check_degrees(num[:, :n_joints], path, lines, n_joints)
     _check_metres(num[:, -1:], num[:, :n_joints], path, "L")
     if np.any(num[:, -1] <= 0):
         i = int(np.flatnonzero(num[:, -1] <= 0)[0])
         raise InputError(f"length must be positive (mm), got {num[i, -1]:g}", path=path, row=int(lines[i]),
                          column="L")
-    qidx = [header.index(c) for c in cols[:n_joints]]
-    resolution = _resolution([rows[k - 1][i] for k in lines for i in qidx])
+    resolution = _resolution([c for name in cols[:n_joints] for c in got.text[name]])
     return DistanceSamples(q=np.radians(num[:, :n_joints]), length=num[:, -1], rows=lines,
                            joint_resolution_deg=resolution, source=path)
 
@@ -428,8 +463,24 @@ def _check_metres(values: np.ndarray, q_deg: np.ndarray, path: str, column: str)
 
 
 def _check_duplicates(num: np.ndarray, path: str, lines: np.ndarray) -> None:
-    _, first, counts = np.unique(num, axis=0, return_index=True, return_counts=True)
-    if np.any(counts > 1):
-        dup_row = num[first[np.argmax(counts > 1)]]
-        same = np.flatnonzero(np.all(num == dup_row, axis=1))
-        raise InputError(f"duplicate of row {int(lines[same[0]])}", path=path, row=int(lines[same[1]]))
+    """Refuse a row equal to an earlier one (the first such row in file order); by a hash of each
+    row, then an exact comparison, so that a large file needs no sort of its rows."""
+    n = num.shape[0]
+    if n < 2:
+        return
+    rows = np.ascontiguousarray(num + 0.0)                          # -0.0 == 0.0
+    words = rows.view(np.uint64)
+    mult = np.random.default_rng(0x5EED).integers(1, 2 ** 63, size=words.shape[1], dtype=np.uint64) | np.uint64(1)
+    h = (words * mult).sum(axis=1, dtype=np.uint64)
+    order = np.argsort(h, kind="stable")
+    hs = h[order]
+    cand = np.flatnonzero(hs[1:] == hs[:-1])
+    if cand.size == 0:
+        return
+    group = np.maximum.accumulate(np.where(np.r_[True, hs[1:] != hs[:-1]], np.arange(n), 0))
+    for c in cand[np.argsort(order[cand + 1], kind="stable")]:      # the earliest later row first
+        later = int(order[c + 1])
+        for g in range(int(group[c]), int(c) + 1):                  # the earlier rows of equal hash
+            earlier = int(order[g])
+            if np.array_equal(rows[earlier], rows[later]):
+                raise InputError(f"duplicate of row {int(lines[earlier])}", path=path, row=int(lines[later]))

@@ -219,9 +219,17 @@ def _check_units(params: np.ndarray, source: str) -> None:
     for k, kind in ((1, "alpha"), (3, "theta"), (4, "beta")):
         deg = np.degrees(params[:, k])
         for j, v in enumerate(deg):
-            if any(abs(abs(v) - c) < 1e-4 for c in (math.pi / 2, math.pi)):
-                raise InputError(f"joint {j + 1}: {kind} = {v:g} looks like {'pi/2' if abs(abs(v) - math.pi / 2) < 1e-4 else 'pi'} "
-                                 "in radians; robot files hold degrees", path=source)
+            # pi/2 or pi written in radians with 2 to 6 decimals (1.57, 1.571, 3.1416, ...): no real twist
+            # or offset is 1.57 degrees, while 90 and 180 are everywhere
+            for c, name in ((math.pi / 2, "pi/2"), (math.pi, "pi")):
+                if abs(abs(v) - c) <= RADIANS_LIKE_TOL:
+                    raise InputError(f"joint {j + 1}: {kind} = {v:g} looks like {name} in radians; robot files hold "
+                                     "degrees (multiply radians by 180/pi)", path=source)
+
+
+#: how close (in "degrees") to pi/2 or pi a twist or offset must be to be read as radians: covers
+#: values rounded to 2 decimals (1.57 is 0.0008 from pi/2, 3.14 is 0.0016 from pi)
+RADIANS_LIKE_TOL = 0.002
 
 
 def _as_float(val: Any) -> float | None:

@@ -293,6 +293,8 @@ def check_same_robot(model, model_path: str | Path, nominal, nominal_spec: str) 
 #: tracker points that no registration with a tool offset brings within this RMS (mm) of the robot's
 #: positions are not of this robot (or not in mm): a real calibration starts within a few mm
 GROSS_FIT_MM = 50.0
+#: the gross check uses at most this many points, evenly spread over the file
+GROSS_FIT_POINTS = 2000
 
 
 def registered_tool_rms(model, q: np.ndarray, xyz: np.ndarray, iterations: int = 30) -> float:
@@ -323,7 +325,8 @@ def check_tracker_fits(model, points, tracker_path: str | Path, what: str) -> No
     """Refuse tracker points that belong to another robot than ``model`` (``what`` names it)."""
     if len(points) < 4:
         return
-    rms = registered_tool_rms(model, points.q, points.xyz)
+    pick = np.unique(np.linspace(0, len(points) - 1, min(len(points), GROSS_FIT_POINTS)).astype(int))
+    rms = registered_tool_rms(model, points.q[pick], points.xyz[pick])
     if not math.isfinite(rms) or rms > GROSS_FIT_MM:
         raise InputError(f"these tracker points do not fit {what}: {rms:.1f} mm RMS even after a best-fit "
                          f"registration and tool offset (a real robot is within a few mm); are they of another "

@@ -76,6 +76,8 @@ def stop_children(grace_s: float = CHILD_GRACE_S) -> int:
     if mp is None:
         return 0
     kids = [p for p in mp.active_children() if p.is_alive()]
+    if kids:
+        _quiet_broken_pools()
     for p in kids:
         with contextlib.suppress(Exception):
             p.terminate()
@@ -89,6 +91,24 @@ def stop_children(grace_s: float = CHILD_GRACE_S) -> int:
                 p.kill()
                 p.join(1.0)
     return len(kids)
+
+
+def _quiet_broken_pools() -> None:
+    """A process pool whose workers we stop is "broken" to its manager thread, which (Python 3.11)
+    then fails on the futures that were cancelled already; that is expected here, not a fault to
+    print."""
+    previous = threading.excepthook
+    if getattr(previous, "_perigon", False):
+        return
+
+    def hook(args) -> None:
+        if args.exc_type is not None and args.exc_type.__name__ == "InvalidStateError" and \
+                args.exc_type.__module__.startswith("concurrent.futures"):
+            return
+        previous(args)
+
+    hook._perigon = True  # type: ignore[attr-defined]
+    threading.excepthook = hook
 
 
 @contextlib.contextmanager

@@ -18,7 +18,8 @@ nominal model's flange pose at those joint angles). Columns:
   row,x,y,z,roll,pitch,yaw,q1..qN,cmd_x,cmd_y,cmd_z,cmd_roll,cmd_pitch,cmd_yaw,status
 
 status is ok, near_singular (reached, but close to a singularity) or unreachable (q and cmd
-left empty). Rows are numbered from 1 after the header.
+left empty). The row column numbers the targets from 1; messages on stderr name a target by its row
+in TARGETS, counting the header as row 1 (as every perigon message does).
 
 Exit status 0 when every target is reached (near_singular rows are warned about on stderr),
 1 when some are unreachable (each named on stderr; the file is still written), 2 on bad input.
@@ -38,7 +39,7 @@ Exit status 0 when every target is reached (near_singular rows are warned about 
 def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None, force: bool) -> None:
     import numpy as np
 
-    from ..compensate import compensate as run, format_result_csv, nominal_for, read_targets
+    from ..compensate import compensate as run, format_result_csv, nominal_for, read_targets_with_rows
     from ..errors import SolverError
     from ..fileio import atomic_write_text
     from ..model import load_robot
@@ -47,7 +48,7 @@ def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str |
 
     model = load_robot(model_path)
     nominal = nominal_for(model, model_path, nominal_spec)
-    rows = read_targets(targets_path)
+    rows, lines = read_targets_with_rows(targets_path)
     claim_output_file(out, "compensation", inputs=[model_path, targets_path, nominal_spec], force=force)
     targets = pose_from_xyzrpy(np.column_stack((rows[:, :3], np.radians(rows[:, 3:]))))
     result = run(model, nominal, targets)
@@ -55,18 +56,21 @@ def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str |
 
     for i, status in enumerate(result.status):
         if status == "unreachable":
-            click.echo(f"perigon: {targets_path}, row {i + 1}: unreachable with the calibrated model "
-                       f"within the joint limits (best attempt misses by "
-                       f"{result.position_error_mm[i]:.3f} mm, "
-                       f"{np.degrees(result.rotation_error_rad[i]):.4f} deg)", err=True)
+            at_singularity = result.singular is not None and bool(result.singular[i])
+            why = (" (the best attempt ends at a singular configuration: the target is on or beyond the edge of "
+                   "the workspace, or a singularity stops the solver)" if at_singularity else "")
+            click.echo(f"perigon: {targets_path}, row {lines[i]}: unreachable with the calibrated model "
+                       f"within the joint limits{why} (best attempt misses by "
+                       f"{result.position_error_mm[i]:.3g} mm, "
+                       f"{np.degrees(result.rotation_error_rad[i]):.3g} deg)", err=True)
         elif status == "near_singular":
-            click.echo(f"perigon: warning: {targets_path}, row {i + 1}: reached, but near a "
+            click.echo(f"perigon: warning: {targets_path}, row {lines[i]}: reached, but near a "
                        "singularity (joint angles ill-conditioned)", err=True)
     counts = {s: int(np.sum(result.status == s)) for s in ("ok", "near_singular", "unreachable")}
     click.echo(f"wrote {out}: {len(rows)} targets, {counts['ok']} ok, "
                f"{counts['near_singular']} near_singular, {counts['unreachable']} unreachable "
                f"(calibrated {model.name}, nominal {nominal.name})")
     if counts["unreachable"]:
-        rows_bad = [str(i + 1) for i, s in enumerate(result.status) if s == "unreachable"]
+        rows_bad = [str(lines[i]) for i, s in enumerate(result.status) if s == "unreachable"]
         raise SolverError(f"{counts['unreachable']} of {len(rows)} targets unreachable (rows "
                           f"{', '.join(rows_bad)}); {out} lists them with status unreachable")

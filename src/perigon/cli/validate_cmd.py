@@ -35,6 +35,7 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
     from ..errors import InputError
     from ..measurements import check_tracker_against, read_tracker
     from ..model import load_robot
+    from ..preflight import check_same_robot, check_tracker_fits
     from ..validate import validate as run
     from ._common import echo_json, format_table, parse_floats
 
@@ -43,8 +44,11 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
     if base.n_joints != model.n_joints:
         raise InputError(f"the nominal robot {base.name!r} has {base.n_joints} joints, the calibrated model "
                          f"{model.name!r} {model.n_joints}", path=nominal or model_path)
+    if nominal:
+        check_same_robot(model, model_path, base, nominal)
     points = read_tracker(tracker_path, model.n_joints)
     check_tracker_against(points, base, tracker_path)
+    check_tracker_fits(base, points, tracker_path, f"{base.name}, the nominal robot of {model_path}")
     summary = run(base, model, points).summary()
     test = None
     if iso:

@@ -24,7 +24,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import AcquisitionError
+from ..errors import AcquisitionError, InputError
 from ..kinematics import frame_from_z
 from ..measurements import Measurements
 from ..model import RobotModel
@@ -85,8 +85,8 @@ def joint_hints(plan: Plan, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
         for t in ps.targets:
             if t.q_hint is not None:
                 if len(t.q_hint) != n_joints:
-                    raise AcquisitionError(f"set {i // 5 + 1}, station {t.station}: q_hint_deg has {len(t.q_hint)} "
-                                           f"joints, the robot {n_joints}")
+                    raise InputError(f"plan: set {i // 5 + 1}, station {t.station}: q_hint_deg has "
+                                     f"{len(t.q_hint)} joint angles, the robot has {n_joints} joints")
                 hints[i] = t.q_hint
                 has[i] = True
             i += 1
