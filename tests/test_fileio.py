@@ -142,3 +142,21 @@ def test_a_fifo_given_as_an_input_is_refused_at_once(tmp_path):
         fileio.read_input_text(fifo, "a CSV file")
     with pytest.raises(InputError, match="is a directory"):
         fileio.read_input_text(tmp_path, "a CSV file")
+
+
+def test_a_run_stops_only_the_child_processes_it_started(tmp_path):
+    """main() in a program that has its own worker processes leaves them alone."""
+    import multiprocessing
+    import time
+
+    from perigon.cli import main
+
+    ctx = multiprocessing.get_context("fork")
+    mine = ctx.Process(target=time.sleep, args=(30,))
+    mine.start()
+    try:
+        assert main(["robots"]) == 0
+        assert mine.is_alive()
+    finally:
+        mine.terminate()
+        mine.join(5)

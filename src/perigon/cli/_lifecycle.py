@@ -9,8 +9,8 @@
 * processes forked during the run (worker pools) die with it: SIGTERM and SIGHUP take their default
   action in the child, the child lets go of the parent's locks and temporaries, and on Linux the
   kernel sends the child SIGTERM if the parent dies (even by SIGKILL);
-* on leaving, for any reason: child processes still alive are terminated (killed after 3 s), the
-  output locks released, the temporaries removed.
+* on leaving, for any reason: child processes the run started and left alive are terminated (killed
+  after 3 s), the output locks released, the temporaries removed.
 """
 from __future__ import annotations
 
@@ -69,13 +69,19 @@ def _install_fork_hooks() -> None:
         _HOOKED = True
 
 
-def stop_children(grace_s: float = CHILD_GRACE_S) -> int:
-    """Terminate the multiprocessing children still alive (a worker pool the run left behind), then
-    kill those that do not stop within ``grace_s``; returns how many there were."""
+def _children() -> set[int]:
+    mp = sys.modules.get("multiprocessing")
+    return set() if mp is None else {p.pid for p in mp.active_children()}
+
+
+def stop_children(grace_s: float = CHILD_GRACE_S, keep: set[int] = frozenset()) -> int:
+    """Terminate the multiprocessing children still alive that the run started (a worker pool it
+    left behind; those in ``keep``, alive before the run, are not its own), then kill those that do
+    not stop within ``grace_s``; returns how many there were."""
     mp = sys.modules.get("multiprocessing")
     if mp is None:
         return 0
-    kids = [p for p in mp.active_children() if p.is_alive()]
+    kids = [p for p in mp.active_children() if p.is_alive() and p.pid not in keep]
     if kids:
         _quiet_broken_pools()
     for p in kids:
@@ -140,13 +146,14 @@ def guarded() -> Iterator[None]:
         if hasattr(signal, "SIGXFSZ"):
             previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     _install_fork_hooks()
+    before = _children()                # a caller's own pool or cluster is not ours to stop
     _STATE["active"] += 1
     try:
         yield
     finally:
         _STATE["active"] -= 1
         with _signals_ignored():
-            stop_children()
+            stop_children(keep=before)
             fileio.release_claims()
             fileio.remove_temporaries()
         for s, h in previous.items():
