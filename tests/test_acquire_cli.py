@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import textwrap
 from pathlib import Path
 
@@ -231,3 +232,171 @@ def test_the_readme_devices_file_is_valid(tmp_path):
     assert (regs.target.address, regs.start_address, regs.position.kind, regs.fault_bit) == (0, 2, "input", 1)
     assert cfg.sections["robot"]["nodes"]["move_tool"] == "s=Robot.MoveLinearTool"
     assert "| `perigon acquire --rig RIG.toml --plan PLAN.toml --devices DEVICES.toml --out DIR [--resume]" in readme
+
+
+# ---------------------------------------------------------------------------------------------- issue 17
+
+
+def tree(d: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()} if d.exists() else {}
+
+
+def test_a_refused_resume_leaves_the_session_byte_identical(inputs, tmp_path, capsys):
+    """The torn last line used to be cut before the refusal (another plan) was raised."""
+    out = tmp_path / "run"
+    assert _acquire(inputs, out, "--quiet") == 0
+    text = (out / "measurements.csv").read_text()
+    (out / "measurements.csv").write_text(text[:len(text) * 2 // 3 - 7])         # a torn last line
+    before = tree(tmp_path)
+    other = tmp_path / "other-plan.toml"
+    paper_plan(3).save(other)
+    before = tree(tmp_path)
+    assert main(["acquire", "--rig", inputs["rig"], "--plan", str(other), "--devices", inputs["devices"], "--out",
+                 str(out), "--resume", "--quiet"]) == 2
+    assert "plan.toml: differs from the plan given now" in capsys.readouterr().err
+    assert tree(tmp_path) == before
+
+
+@pytest.mark.parametrize("devices, message", [
+    ('backend = "simulated"\n[simulated]\nerrors = "paper-tabel1"\n', "simulated.errors = 'paper-tabel1' is neither"),
+    ('backend = "replay"\n[replay]\nlog = "absent.jsonl"\n', "session log not found"),
+    ('backend = "replay"\n[replay]\nlog = "garbage.jsonl"\n', "not a JSON line"),
+])
+def test_a_refused_acquire_writes_nothing_and_a_corrected_run_is_consistent(inputs, tmp_path, capsys, devices,
+                                                                           message):
+    (tmp_path / "garbage.jsonl").write_text('{"event": "open"}\nnot json\n{"event": "close"}\n')
+    bad = tmp_path / "bad.toml"
+    bad.write_text(devices)
+    out = tmp_path / "run"
+    two = tmp_path / "two-sets.toml"
+    paper_plan(2).save(two)
+    assert main(["acquire", "--rig", inputs["rig"], "--plan", str(two), "--devices", str(bad), "--out", str(out),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert not out.exists() and not (tmp_path / ".run.perigon-lock").exists()
+    three = tmp_path / "three-sets.toml"                                      # the corrected run
+    paper_plan(3).save(three)
+    assert main(["acquire", "--rig", inputs["rig"], "--plan", str(three), "--devices", inputs["devices"], "--out",
+                 str(out), "--quiet"]) == 0
+    from perigon.plan import load_plan
+
+    assert len(load_session(out).measurements) == 30 and load_plan(out / "plan.toml").n_sets == 3
+
+
+def test_a_folder_started_with_another_plan_is_refused(inputs, tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    paper_plan(3).save(out / "plan.toml")              # a session that never recorded a pose
+    before = tree(tmp_path)
+    assert _acquire(inputs, out, "--quiet") == 2
+    assert "plan.toml: differs from the plan given now" in capsys.readouterr().err
+    assert tree(tmp_path) == before
+
+
+def test_q_hint_of_another_length_names_the_plan(inputs, tmp_path, capsys):
+    plan = tmp_path / "hinted.toml"
+    text = Path(inputs["plan"]).read_text().replace('wrist = "default"', 'wrist = "default"\nq_hint_deg = [1.0, 2.0, 3.0, 4.0, 5.0]', 1)
+    plan.write_text(text)
+    assert main(["acquire", "--rig", inputs["rig"], "--plan", str(plan), "--devices", inputs["devices"], "--out",
+                 str(tmp_path / "run"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"perigon: error: {plan}") and "q_hint_deg has 5 joint angles" in err
+    assert not (tmp_path / "run").exists()
+
+
+SLOW_ACQUIRE = """
+import sys, time
+import perigon.procedure as procedure
+real = procedure._centre
+def slow(*a, **k):
+    time.sleep(0.05)
+    return real(*a, **k)
+procedure._centre = slow
+from perigon.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_two_acquires_into_one_folder_one_is_refused(inputs, tmp_path):
+    """Two real processes: both used to exit 0 with 20 duplicated rows."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    argv = ["acquire", "--rig", inputs["rig"], "--plan", inputs["plan"], "--devices", inputs["devices"], "--out",
+            str(out), "--quiet"]
+    first = subprocess.Popen([sys.executable, "-c", SLOW_ACQUIRE, *argv], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    import time
+
+    deadline = time.monotonic() + 60
+    while not (out / "measurements.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    second = subprocess.run([sys.executable, "-c", SLOW_ACQUIRE, *argv, "--resume"], capture_output=True,
+                            text=True, timeout=120)
+    first_err = first.communicate(timeout=120)[1]
+    assert first.returncode == 0, first_err
+    assert second.returncode == 2 and "another perigon process" in second.stderr and str(out) in second.stderr, \
+        second.stderr
+    m = read_measurements(out / "measurements.csv")                         # complete, no duplicated row
+    assert len(m) == 20
+
+
+AT_RECORD = """
+import os, signal, sys
+import perigon.acquisition as acquisition
+SIG, NTH = signal.{sig}, {nth}
+real = acquisition._Rows.append
+count = [0]
+def append(self, pose):
+    real(self, pose)
+    count[0] += 1
+    if count[0] == NTH:
+        signal.raise_signal(SIG)
+acquisition._Rows.append = append
+{extra}
+from perigon.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_signal_mid_session_keeps_every_row_and_resume_gives_the_uninterrupted_file(inputs, tmp_path, sig, code):
+    import subprocess
+    import sys
+
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert _acquire(inputs, full, "--quiet") == 0
+    argv = ["acquire", "--rig", inputs["rig"], "--plan", inputs["plan"], "--devices", inputs["devices"], "--out",
+            str(cut), "--quiet"]
+    res = subprocess.run([sys.executable, "-c", AT_RECORD.format(sig=sig, nth=7, extra=""), *argv],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == code and "Traceback" not in res.stderr, res.stderr
+    lines = (cut / "measurements.csv").read_text().splitlines()
+    assert len(lines) == 1 + 7
+    assert _acquire(inputs, cut, "--resume", "--quiet") == 0           # pose 1 of a station: again from it
+    assert (cut / "measurements.csv").read_bytes() == (full / "measurements.csv").read_bytes()
+
+
+def test_a_full_disk_mid_session_is_one_line_exit_1_and_resume_completes_it(inputs, tmp_path):
+    import subprocess
+    import sys
+
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    assert _acquire(inputs, full, "--quiet") == 0
+    size = 20_000                     # bytes per file: the session log reaches it first, mid-session
+    limit = f"import resource\nresource.setrlimit(resource.RLIMIT_FSIZE, ({size}, {size}))"
+    argv = ["acquire", "--rig", inputs["rig"], "--plan", inputs["plan"], "--devices", inputs["devices"], "--out",
+            str(cut), "--quiet"]
+    res = subprocess.run([sys.executable, "-c", AT_RECORD.format(sig="SIGTERM", nth=10 ** 6, extra=limit), *argv],
+                         capture_output=True, text=True, timeout=120)
+    lines = res.stderr.splitlines()
+    assert res.returncode == 1 and len(lines) == 1, res.stderr
+    m = re.match(rf"perigon: cannot write {re.escape(str(cut))}/(session.jsonl|measurements.csv): File too large -- "
+                 r"(\d+) of 20 poses are in .*; make room and rerun with --resume", lines[0])
+    assert m, lines[0]
+    kept = int(m.group(2))
+    assert 0 < kept < 20 and len(read_measurements(cut / "measurements.csv", partial=True)) == kept
+    assert _acquire(inputs, cut, "--resume", "--quiet") == 0           # the torn row is cut, the rest acquired
+    assert (cut / "measurements.csv").read_bytes() == (full / "measurements.csv").read_bytes()

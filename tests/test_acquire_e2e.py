@@ -6,6 +6,7 @@ module (started and stopped here); each test gives them a fresh world.
 """
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -111,19 +112,22 @@ def test_a_connection_dropped_mid_set_then_resume_gives_the_uninterrupted_datase
     assert np.all(np.diff(t) >= 0) and t[0] >= 0                 # seconds since the session started, across runs
 
 
-def test_a_drop_after_pose_1_is_finished_from_the_recorded_pose_1_joints(files, emu, uninterrupted, tmp_path, capsys):
+def test_a_drop_between_pose_1_and_pose_2_is_resumed_exactly(files, emu, uninterrupted, tmp_path, capsys):
+    """The station cut between its poses is acquired again from pose 1: the resumed file is the
+    uninterrupted one (issue 17), and the earlier pose-1 row is kept in session.jsonl."""
     out = tmp_path / "cut"
     emu.robot.faults.drop_on_approach = 14             # the tool move to set 2, station A, pose 2
     assert _acquire(files, files["dir"] / "emulated.toml", out) == 1
     assert "set 2, station A, pose 2: robot (OPC UA" in capsys.readouterr().err
+    cut_row = (out / "measurements.csv").read_text().splitlines()[-1]
     emu.reset_faults()
     assert _acquire(files, files["dir"] / "emulated.toml", out, "--resume") == 0
-    got, want = _rows(out / "measurements.csv"), _rows(uninterrupted)
-    assert len(got) == 20 and got[:13] == want[:13]
-    a, b = read_measurements(out / "measurements.csv"), read_measurements(uninterrupted)
-    d = np.linalg.norm(NOMINAL.fk(a.q)[:, :3, 3] - NOMINAL.fk(b.q)[:, :3, 3], axis=1)
-    assert d[13] > 0 and d.max() < 0.1                 # pose 2 from a new approach: within the repeatability
-    assert np.all(np.hypot(*a.uv.T) <= 1e-3)
+    err = capsys.readouterr().err
+    assert "set 2, station A, pose 1 was the last row on disk, without its pose 2" in err
+    assert _rows(out / "measurements.csv") == _rows(uninterrupted)
+    log = [json.loads(line) for line in (out / "session.jsonl").read_text().splitlines()]
+    kept = [e for e in log if e.get("event") == "superseded"]
+    assert len(kept) == 1 and kept[0]["row"] == cut_row and kept[0]["label"] == "set 2, station A, pose 1"
 
 
 def _failed_step(err: str) -> int:

@@ -145,22 +145,25 @@ def test_a_failure_mid_set_keeps_the_step_and_a_resume_gives_the_uninterrupted_d
         np.testing.assert_array_equal(a.uv, b.uv)
 
 
-def test_resuming_a_station_with_only_pose_1_on_disk_finishes_pose_2_from_the_recorded_joints():
+def test_a_station_cut_between_its_poses_is_acquired_again_whole_and_the_resume_is_exact():
+    """Issue 17: a cut between pose 1 and pose 2 used to give a pose-2 row that differed from the
+    uninterrupted run (pose 2 was approached anew from the recorded pose-1 joints)."""
     plan = paper_plan(2)
-    for noise, tol_mm in ((NoiseSettings.off(), 1e-6), (NoiseSettings(), 0.1)):
-        world = make_world(NOMINAL, RIG, "paper-table1", seed=4, noise=noise)
-        full = _run(world, plan, 4)
-        rows = []
-        with pytest.raises(AcquisitionError, match=r"^set 1, station C, pose 2: "):
-            run_procedure(_devices(world, 4, fail_at=8), NOMINAL, RIG, plan, on_record=rows.append, seed=4)
-        assert rows[-1].step.label() == "set 1, station C, pose 1"
-        rest = _run(world, plan, 4, devices=_devices(world, 4), done=_round_trip(rows))
-        got = rows + rest
-        assert [p.step for p in got] == [p.step for p in full]
-        flange = NOMINAL.fk(np.array([p.q for p in got]))[:, :3, 3]
-        ref = NOMINAL.fk(np.array([p.q for p in full]))[:, :3, 3]
-        assert np.linalg.norm(flange - ref, axis=1).max() < tol_mm
-        assert np.hypot(*rest[0].uv) <= 1e-3
+    world = make_world(NOMINAL, RIG, "paper-table1", seed=4)
+    full = _run(world, plan, 4)
+    rows = []
+    with pytest.raises(AcquisitionError, match=r"^set 1, station C, pose 2: "):
+        run_procedure(_devices(world, 4, fail_at=8), NOMINAL, RIG, plan, on_record=rows.append, seed=4)
+    assert rows[-1].step.label() == "set 1, station C, pose 1"
+    with pytest.raises(ValueError, match="a station is acquired whole"):
+        _run(world, plan, 4, devices=_devices(world, 4), done=_round_trip(rows))
+    rest = _run(world, plan, 4, devices=_devices(world, 4), done=_round_trip(rows[:-1]))
+    got = rows[:-1] + rest
+    assert [p.step for p in got] == [p.step for p in full]
+    for a, b in zip(full, got):
+        np.testing.assert_array_equal(a.q, b.q)
+        np.testing.assert_array_equal(a.uv, b.uv)
+    np.testing.assert_array_equal(rows[-1].q, rest[0].q)     # pose 1 again: the same row as before the cut
 
 
 def test_resume_refuses_rows_that_do_not_follow_the_plan():

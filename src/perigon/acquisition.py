@@ -8,9 +8,21 @@ The output folder DIR (what `perigon calibrate DIR` reads):
   of the session, written when it starts; a resumed session must use the same ones;
 * ``session.jsonl``: the device log of every run (`perigon.devices.log`), replayable.
 
-``resume=True`` re-reads and validates measurements.csv (a torn last line, left by a power cut in
-the middle of a write, is cut off and reported) and continues after the last complete pose
-(`perigon.procedure`). Without it an existing, non-empty measurements.csv is never touched.
+Nothing is written before everything has been checked: the rig, the plan, the devices file (and the
+devices opened: the simulated world built, the replayed log read, the drivers connected), the
+folder's own rig.toml, plan.toml and nominal.toml against those given, and with ``resume=True``
+the rows on disk against the plan. A refused run leaves the folder and every input byte for byte as
+they were. While a run writes the folder it holds its lock (`perigon.fileio.claim_output`): a second
+`perigon acquire` into the same folder is refused.
+
+**Resuming** (``resume=True``) continues after the last complete station, and is exact: a resumed
+session records what the uninterrupted one records (the simulated devices draw their noise from the
+commands, not from the order of the calls). A torn last line (a write cut by a power failure) is cut
+off; a station cut between its two poses is acquired again from pose 1, as a station is always
+measured in one go (table turned, pose 1 approached and centred, moved along the beam, pose 2
+centred), and its earlier pose-1 row is moved from measurements.csv to session.jsonl (an
+``{"event": "superseded"}`` entry holding the row as it was): nothing recorded is lost. Both are
+reported as notes. Without ``resume`` an existing, non-empty measurements.csv is never touched.
 """
 from __future__ import annotations
 
@@ -21,7 +33,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from .errors import AcquisitionError, InputError
+from .errors import AcquisitionError, InputError, OutputError
 from .measurements import Measurements, read_measurements
 from .procedure import RecordedPose, acquisition_order, csv_header, pose_row, run_procedure
 
@@ -47,9 +59,12 @@ class _Rows:
             self._put(csv_header(n_joints))
 
     def _put(self, line: str) -> None:
-        self._fh.write(line + "\n")
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+        try:
+            self._fh.write(line + "\n")
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except OSError as exc:           # e.g. no space left: say which file
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
 
     def append(self, pose: RecordedPose) -> None:
         self._put(pose_row(pose))
@@ -74,6 +89,7 @@ def _same_doc(a, b, rel: float = 1e-12) -> bool:
 def _load_inputs(rig_path: str, plan_path: str):
     from .model import builtin_names, load_robot
     from .plan import load_plan
+    from .preflight import check_plan_robot
     from .rig import load_rig
 
     rig = load_rig(rig_path)
@@ -83,40 +99,152 @@ def _load_inputs(rig_path: str, plan_path: str):
         spec = str(p if p.is_absolute() else Path(rig_path).parent / p)
     nominal = load_robot(spec)
     plan = load_plan(plan_path, n_placements=len(rig.placements))
+    check_plan_robot(plan, plan_path, nominal)
     saved_rig = replace(rig, robot=rig.robot if rig.robot in builtin_names() else "nominal.toml")
     return rig, nominal, plan, saved_rig
 
 
-def _cut_torn_tail(path: Path) -> str | None:
-    data = path.read_bytes()
-    if not data or data.endswith(b"\n"):
-        return None
-    keep = data.rfind(b"\n") + 1
+def _complete_length(path: Path) -> int:
+    """Bytes of ``path`` up to and including its last line end (the rest is a torn last line)."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        end = size
+        while end > 0:
+            start = max(0, end - 65536)
+            fh.seek(start)
+            block = fh.read(end - start)
+            k = block.rfind(b"\n")
+            if k >= 0:
+                return start + k + 1
+            end = start
+    return 0
+
+
+def _line_start(path: Path, end: int) -> int:
+    """Offset where the last non-blank line before byte ``end`` starts."""
+    with open(path, "rb") as fh:
+        pos = end
+        while pos > 0:
+            start = max(0, pos - 65536)
+            fh.seek(start)
+            block = fh.read(pos - start)
+            stripped = block.rstrip(b"\r\n \t")
+            if stripped:
+                k = stripped.rfind(b"\n")
+                if k >= 0:
+                    return start + k + 1
+                if start == 0:
+                    return 0
+                pos = start + len(stripped)
+                # the line goes on before this block: look further back
+                while pos > 0:
+                    start = max(0, pos - 65536)
+                    fh.seek(start)
+                    block = fh.read(pos - start)
+                    k = block.rfind(b"\n")
+                    if k >= 0:
+                        return start + k + 1
+                    pos = start
+                return 0
+            pos = start
+    return 0
+
+
+def _head(m: Measurements, k: int) -> Measurements:
+    """The first ``k`` rows of ``m``."""
+    return Measurements(set=m.set[:k], station=m.station[:k], pose=m.pose[:k], q=m.q[:k], uv=m.uv[:k],
+                        placement=m.placement[:k], time_s=m.time_s[:k],
+                        rows=None if m.rows is None else m.rows[:k])
+
+
+def _truncate(path: Path, size: int) -> None:
     with open(path, "r+b") as fh:
-        fh.truncate(keep)
+        fh.truncate(size)
         fh.flush()
         os.fsync(fh.fileno())
-    return data[keep:].decode("utf-8", "replace")
 
 
-def _read_done(path: Path, n_joints: int) -> Measurements | None:
-    lines = [ln for ln in path.read_text(encoding="utf-8-sig").splitlines() if ln.strip()]
-    if len(lines) <= 1:
-        if lines and not lines[0].startswith(csv_header(n_joints)[:20]):
-            raise InputError(f"header must be {csv_header(n_joints)}", path=str(path), row=1)
-        return None
-    return read_measurements(path, n_joints, partial=True)
+@dataclass
+class _OnDisk:
+    """What a session folder holds, as checked before anything is written."""
+
+    done: Measurements | None = None     # complete stations on disk (rows to keep)
+    keep_bytes: int | None = None        # measurements.csv is cut to this length before the run
+    torn: str | None = None              # a torn last line to cut off
+    superseded: str | None = None        # the pose-1 row of a station cut between its poses
+    superseded_label: str = ""
+
+
+def _check_folder(folder: Path, *, resume: bool, rig_path: str, plan_path: str, saved_rig, plan, nominal,
+                  notes: list[str]) -> _OnDisk:
+    """Refuse (InputError) a folder that must not be written; what to keep of it (nothing written)."""
+    from .model import load_robot
+    from .plan import load_plan
+    from .procedure import resume_point
+    from .rig import load_rig
+
+    state = _OnDisk()
+    if not folder.exists():
+        if resume:
+            notes.append(f"nothing to resume in {folder}: starting the session")
+        return state
+    if not folder.is_dir():
+        raise InputError("--out must be a folder", path=str(folder))
+    given = {"rig.toml": (saved_rig, load_rig, rig_path), "plan.toml": (plan, load_plan, plan_path)}
+    for name, (obj, load, src) in given.items():
+        p = folder / name
+        if p.exists() and not _same_doc(load(p).to_toml_dict(), obj.to_toml_dict()):
+            raise InputError(f"differs from the {name[:-5]} given now ({src}); a session folder holds one session: "
+                             f"a session is resumed with the rig and plan it was started with, a new one goes into "
+                             f"another --out", path=str(p))
+    nom = folder / "nominal.toml"
+    if saved_rig.robot == "nominal.toml" and nom.exists():
+        if not _same_doc(load_robot(nom).to_toml_dict(), nominal.to_toml_dict()):
+            raise InputError(f"differs from the robot the rig names ({saved_rig.robot} beside {rig_path}); a "
+                             "session folder holds one session", path=str(nom))
+    mpath = folder / "measurements.csv"
+    if not mpath.exists() or mpath.stat().st_size == 0:
+        if resume:
+            notes.append(f"nothing to resume in {folder}: starting the session")
+        return state
+    if not resume:
+        raise InputError("already holds measurements; pass --resume to continue this session, or choose "
+                         "another --out", path=str(mpath))
+    keep = _complete_length(mpath)
+    if keep < mpath.stat().st_size:
+        with open(mpath, "rb") as fh:
+            fh.seek(keep)
+            state.torn = fh.read().decode("utf-8", "replace")
+    done = read_measurements(mpath, nominal.n_joints, partial=True, upto=keep) if keep else None
+    if keep == 0:                        # only a torn header: nothing recorded yet
+        done = None
+    if done is not None and len(done):
+        order = acquisition_order(plan)
+        resume_point(order, done, str(mpath))           # the rows follow this plan (else refused)
+        if len(done) % 2 == 1:                          # cut between pose 1 and pose 2 of a station
+            start = _line_start(mpath, keep)
+            with open(mpath, "rb") as fh:
+                fh.seek(start)
+                state.superseded = fh.read(keep - start).decode("utf-8").rstrip("\r\n")
+            state.superseded_label = order[len(done) - 1].label()
+            done = _head(done, len(done) - 1)
+            keep = start
+    else:
+        done = None
+    state.done, state.keep_bytes = done, keep
+    return state
 
 
 def _start_epoch(log_path: Path, done: Measurements | None) -> float | None:
     if log_path.exists():
-        for line in log_path.read_text(encoding="utf-8").splitlines():
-            try:
-                entry = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if entry.get("event") == "open" and "time" in entry:
-                return float(entry["time"])
+        with open(log_path, encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                try:
+                    entry = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if entry.get("event") == "open" and "time" in entry:
+                    return float(entry["time"])
     if done is not None and len(done) and math.isfinite(done.time_s[-1]):
         import time
 
@@ -128,54 +256,57 @@ def acquire_folder(rig_path: str, plan_path: str, devices_path: str, out: str, *
                    progress: Callable[[RecordedPose, int, int], None] | None = None,
                    change_placement: Callable[[int], None] | None = None) -> AcquireResult:
     """Run `perigon acquire` (see module doc); raises AcquisitionError (exit 1) or InputError (exit 2)."""
+    import contextlib
+
     from .devices import load_devices_config, open_devices
     from .devices.log import SessionLog, logged_devices
-    from .plan import load_plan
-    from .rig import load_rig
+    from .fileio import claim_output
     from .sim.acquire import ServoSettings
 
+    # ---- 1. everything checked, nothing written
     rig, nominal, plan, saved_rig = _load_inputs(rig_path, plan_path)
     cfg = load_devices_config(devices_path)
     folder = Path(out)
     if folder.exists() and not folder.is_dir():
         raise InputError("--out must be a folder", path=str(folder))
-    folder.mkdir(parents=True, exist_ok=True)
-    mpath, log_path = folder / "measurements.csv", folder / "session.jsonl"
+    claim_output(folder)                 # a second acquire into this folder is refused from here on
     notes: list[str] = []
-    done = None
-    if mpath.exists() and mpath.stat().st_size > 0:
-        if not resume:
-            raise InputError("already holds measurements; pass --resume to continue this session, or choose "
-                             "another --out", path=str(mpath))
-        torn = _cut_torn_tail(mpath)
-        if torn is not None:
-            notes.append(f"cut off an incomplete last line of {mpath} (a write interrupted mid-row): {torn!r}")
-        for name, given, load in (("rig.toml", saved_rig, load_rig), ("plan.toml", plan, load_plan)):
-            p = folder / name
-            if p.exists() and not _same_doc(load(p).to_toml_dict(), given.to_toml_dict()):
-                raise InputError(f"differs from the {name[:-5]} given now ({rig_path if name == 'rig.toml' else plan_path}); "
-                                 f"a session is resumed with the rig and plan it was started with", path=str(p))
-        done = _read_done(mpath, nominal.n_joints)
-    elif resume:
-        notes.append(f"nothing to resume in {folder}: starting the session")
+    on_disk = _check_folder(folder, resume=resume, rig_path=rig_path, plan_path=plan_path, saved_rig=saved_rig,
+                            plan=plan, nominal=nominal, notes=notes)
+    done = on_disk.done
+    mpath, log_path = folder / "measurements.csv", folder / "session.jsonl"
     order = acquisition_order(plan)
     n_done = 0 if done is None else len(done)
-    if not (folder / "rig.toml").exists():
-        saved_rig.save(folder / "rig.toml")
-    if not (folder / "plan.toml").exists():
-        plan.save(folder / "plan.toml", comment="the plan of this perigon acquire session")
-    if saved_rig.robot == "nominal.toml" and not (folder / "nominal.toml").exists():
-        nominal.save(folder / "nominal.toml")
     s = cfg.session
     servo = ServoSettings(tol_mm=s.servo_tol_um * 1e-3, max_iter=s.servo_max_moves)
     start_epoch = _start_epoch(log_path, done) if done is not None else None
-    log = SessionLog(log_path)
-    rows = None
-    devices = None
+    # the devices next: a bad simulated world, a missing or garbled replay log, a device that does not
+    # answer are found before the folder is touched
+    raw = open_devices(cfg, rig, nominal, start_epoch=start_epoch, change_placement=change_placement)
+
+    # ---- 2. the first write
+    log = rows = devices = None
     recorded = 0
     try:
-        raw = open_devices(cfg, rig, nominal, start_epoch=start_epoch, change_placement=change_placement)
-        devices = logged_devices(raw, log, resume=done is not None)
+        folder.mkdir(parents=True, exist_ok=True)
+        log = SessionLog(log_path)
+        devices = logged_devices(raw, log, resume=done is not None or on_disk.superseded is not None)
+        if on_disk.superseded is not None:
+            log.write({"event": "superseded", "label": on_disk.superseded_label, "row": on_disk.superseded,
+                       "reason": "the station was cut between its two poses; it is acquired again from pose 1"})
+        if on_disk.keep_bytes is not None and on_disk.keep_bytes < mpath.stat().st_size:
+            _truncate(mpath, on_disk.keep_bytes)
+        if on_disk.torn is not None:
+            notes.append(f"cut off an incomplete last line of {mpath} (a write interrupted mid-row): {on_disk.torn!r}")
+        if on_disk.superseded is not None:
+            notes.append(f"{on_disk.superseded_label} was the last row on disk, without its pose 2: the station is "
+                         f"acquired again from pose 1 (the earlier row is kept in {log_path})")
+        if not (folder / "rig.toml").exists():
+            saved_rig.save(folder / "rig.toml")
+        if not (folder / "plan.toml").exists():
+            plan.save(folder / "plan.toml", comment="the plan of this perigon acquire session")
+        if saved_rig.robot == "nominal.toml" and not (folder / "nominal.toml").exists():
+            nominal.save(folder / "nominal.toml")
         rows = _Rows(mpath, nominal.n_joints)
 
         def record(pose: RecordedPose) -> None:
@@ -193,12 +324,18 @@ def acquire_folder(rig_path: str, plan_path: str, devices_path: str, out: str, *
         kept = n_done + recorded
         raise AcquisitionError(f"{exc} -- {kept} of {len(order)} poses are in {mpath}; fix the cause and "
                                f"rerun with --resume to continue") from exc
+    except (OSError, OutputError) as exc:    # disk full, file too large, the folder gone: the run stops here
+        kept = n_done + recorded
+        what = (f"{exc}" if isinstance(exc, OutputError)
+                else f"cannot write {exc.filename or mpath}: {exc.strerror or exc}")
+        raise AcquisitionError(f"{what} -- {kept} of {len(order)} poses are in {mpath}; make room and rerun with "
+                               f"--resume to continue") from exc
     finally:
-        if devices is not None:
-            devices.close()
-        if rows is not None:
-            rows.close()
-        log.write({"event": "close", "recorded": recorded})
-        log.close()
+        for closing in (lambda: devices.close() if devices is not None else raw.close(),
+                        lambda: rows.close() if rows is not None else None,
+                        lambda: log.write({"event": "close", "recorded": recorded}) if log is not None else None,
+                        lambda: log.close() if log is not None else None):
+            with contextlib.suppress(OSError):
+                closing()
     return AcquireResult(out=folder, recorded=recorded, on_disk=n_done + recorded, total=len(order),
                          resumed_at=n_done, notes=notes)

@@ -266,7 +266,8 @@ class CsvInput:
         return np.asarray(rows, dtype=np.int64), num, [np.array(t, dtype=str) for t in texts]
 
     def read(self, numeric: list[str], *, blank_ok: tuple[str, ...] = (), text: tuple[str, ...] = (),
-             convert: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None) -> Columns:
+             convert: dict[str, Callable[[np.ndarray], np.ndarray]] | None = None,
+             allow_empty: bool = False) -> Columns:
         """Every data row's ``numeric`` columns (finite numbers; blank -> NaN for ``blank_ok``) and
         ``text`` columns (stripped; ``convert[name]`` maps each chunk's array of them to what is kept,
         e.g. codes instead of strings). Raises InputError naming file, row and column; "no data
@@ -289,7 +290,7 @@ class CsvInput:
                       num=np.concatenate(nums) if nums else np.zeros((0, len(idx))), names=list(numeric),
                       text={c: (np.concatenate(a) if a else np.zeros(0, dtype=str)) for c, a in zip(text, texts)})
         del rows, nums
-        if out.rows.size == 0:
+        if out.rows.size == 0 and not allow_empty:
             raise InputError("no data rows after the header", path=self.path)
         bad = ~np.isfinite(out.num) & ~(np.isnan(out.num) & np.array(ok, dtype=bool))
         if bad.any():

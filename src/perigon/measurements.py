@@ -179,7 +179,8 @@ def read_measurements(path: str | Path, n_joints: int = 6, *, raw_scale_mm: floa
     """Read and check a measurements CSV (see module docstring); ``raw_scale_mm`` converts raw PSD
     outputs (rows with u, v blank) to a reading in mm. ``partial=True`` accepts sets that are not
     complete yet (a session being acquired or resumed); every other check still applies.
-    ``upto``: read only the first ``upto`` bytes (a file whose torn last line is left out).
+    ``upto``: read only the first ``upto`` bytes (a file whose torn last line is left out). With
+    ``partial`` a file of its header only gives no rows instead of an error.
 
     The header is checked first; the rows are read in chunks (`perigon.csvread`), so a wrong file
     is refused at once and a large one is read in memory proportional to its numbers."""
@@ -196,7 +197,8 @@ def read_measurements(path: str | Path, n_joints: int = 6, *, raw_scale_mm: floa
         optional = [c for c in ("placement", "time_s") if c in header]
         numeric = ["set", "pose", *qcols, "u", "v", *optional, *raw_present]
         blank_ok = tuple(optional) + ("u", "v") + (tuple(RAW_PSD_COLUMNS) if raw_present else ())
-        cols = src.read(numeric, blank_ok=blank_ok, text=("station",), convert={"station": _station_codes})
+        cols = src.read(numeric, blank_ok=blank_ok, text=("station",), convert={"station": _station_codes},
+                        allow_empty=partial)
         lines = cols.rows
         uv = _readings(src, cols, bool(raw_present), raw_scale_mm)
         set_v, pose_v, station = cols.col("set"), cols.col("pose"), cols.text["station"].astype(np.int64)

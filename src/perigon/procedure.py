@@ -17,12 +17,13 @@ Every recorded pose is handed to ``on_record`` at once (the CLI appends and flus
 measurements.csv). A failure stops the run with an AcquisitionError naming the step; a device
 failure (DeviceError) keeps the device's own message.
 
-**Resuming.** Rows already recorded must be a prefix of the acquisition order (`acquisition_order`).
-The run continues after the last complete pose. A station whose pose 1 is recorded but not pose 2 is
-finished, not redone: the servo's state is gone, but pose 2 needs only the pose-1 joints, so the
-robot is sent back to the recorded pose-1 joints (an approach: the table is first turned to the
-station angle again), then moves along the beam and re-centres as usual. Nothing recorded is ever
-discarded.
+**Resuming.** Rows already recorded must be a prefix of the acquisition order (`acquisition_order`)
+that ends with a whole station: a station is always acquired in one go (table turned, pose 1
+approached and centred, moved along the beam, pose 2 centred), so a station cut between its poses
+is acquired again from pose 1 (`perigon.acquisition` moves its earlier pose-1 row to the session
+log). A resumed run then records exactly what the uninterrupted run records, on the simulated
+devices whose noise is drawn from the commands (`perigon.devices.simulated`); on a real rig it is
+the same procedure from the same state.
 """
 from __future__ import annotations
 
@@ -118,6 +119,9 @@ def run_procedure(devices: RigDevices, nominal: RobotModel, rig: Rig, plan: Plan
     ``progress(pose, total_steps)`` is called after each recorded pose."""
     order = acquisition_order(plan)
     start = resume_point(order, done, path)
+    if start % 2:
+        raise ValueError("done ends between pose 1 and pose 2 of a station; a station is acquired whole: drop its "
+                         "pose-1 row first (perigon.acquisition.acquire_folder does)")
     if start == len(order):
         return 0
     targets, moves, _, _, _ = nominal_targets(nominal, rig, plan)
@@ -145,8 +149,8 @@ def run_procedure(devices: RigDevices, nominal: RobotModel, rig: Rig, plan: Plan
                 devices.change_placement(step.placement)
                 placement = step.placement
             devices.begin_step(step)
-            pose = _acquire_step(devices, nominal, rig, step, q_plan, moves, done, start, servo,
-                                 settle_timeout_s, table_tolerance_deg, min_sum_v)
+            pose = _acquire_step(devices, nominal, rig, step, q_plan, moves, servo, settle_timeout_s,
+                                 table_tolerance_deg, min_sum_v)
         except AcquisitionError as exc:      # DeviceError included: the device names itself
             raise AcquisitionError(f"{step.label()}: {exc}") from exc
         on_record(pose)
@@ -174,20 +178,14 @@ def _check_limits(nominal: RobotModel, q: np.ndarray, what: str) -> None:
                                f"the limits of {nominal.name}")
 
 
-def _acquire_step(devices, nominal, rig, step: Step, q_plan, moves, done, start, servo, settle_timeout_s,
-                  tol_deg, min_sum_v) -> RecordedPose:
+def _acquire_step(devices, nominal, rig, step: Step, q_plan, moves, servo, settle_timeout_s, tol_deg,
+                  min_sum_v) -> RecordedPose:
     robot = devices.robot
     if step.pose == 1:
         _turn_table(devices, rig, step.station, settle_timeout_s, tol_deg)
         _check_limits(nominal, q_plan[step.target], "the planned pose")
         robot.move_joints(q_plan[step.target], fine=False)
     else:
-        if step.index == start:
-            # resuming a station whose pose 1 is on disk: back to the recorded pose-1 joints
-            q1 = done.q[len(done) - 1]
-            _turn_table(devices, rig, step.station, settle_timeout_s, tol_deg)
-            _check_limits(nominal, q1, "returning to the recorded pose 1")
-            robot.move_joints(q1, fine=False)
         robot.move_along_tool(-float(moves[step.target]))
     q, uv, n_moves = _centre(devices, nominal, rig, step, servo, min_sum_v)
     return RecordedPose(step=step, q=q, uv=uv, time_s=float(devices.clock()), moves=n_moves)

@@ -7,8 +7,9 @@ import click
 @click.command(help="Run the PEC acquisition procedure (paper section III) on the devices of DEVICES.toml "
                     "(real drivers, the simulated world or a replayed session log) and append each recorded "
                     "pose to DIR/measurements.csv as it is taken. With --resume, continue an interrupted "
-                    "session after its last complete pose. Exit 1 when a device fails (every earlier row "
-                    "stays on disk), 2 for bad input.")
+                    "session after its last complete station (a station cut between its poses is acquired "
+                    "again from pose 1). Exit 1 when a device fails (every earlier row stays on disk), 2 for bad "
+                    "input (then nothing is written). A second acquire into the same folder is refused.")
 @click.option("--rig", "rig_path", required=True, type=click.Path(dir_okay=False),
               help="Rig TOML (the rig as you know it; names the robot).")
 @click.option("--plan", "plan_path", required=True, type=click.Path(dir_okay=False), help="Pose plan TOML.")
@@ -16,7 +17,7 @@ import click
               help="Devices TOML: backend and how to reach robot, table, psd1, psd2.")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),
               help="Output folder (measurements.csv, rig.toml, plan.toml, session.jsonl).")
-@click.option("--resume", is_flag=True, help="Continue the session in --out after its last complete pose.")
+@click.option("--resume", is_flag=True, help="Continue the session in --out after its last complete station.")
 @click.option("--quiet", is_flag=True, help="No progress lines on stderr.")
 def acquire(rig_path, plan_path, devices_path, out, resume, quiet) -> None:
     import sys

@@ -106,7 +106,11 @@ def _simulated(cfg: DevicesConfig, rig, nominal) -> RigDevices:
         options["placement_error_mm"] = s["placement_error_mm"]
     errors = s.get("errors", "paper-table1")
     if errors not in ("paper-table1", "none", "random"):
-        errors = str(cfg.resolve(errors))
+        path = cfg.resolve(errors)
+        if not path.is_file():
+            raise InputError(f"simulated.errors = {errors!r} is neither paper-table1, random, none nor a robot file "
+                             f"(looked for {path})", path=cfg.source)
+        errors = str(path)
     seed = int(s.get("seed", 0))
     world = make_world(nominal, rig, errors, seed=seed, noise=noise, **options)
     devices = simulated_devices(SimulatedRig(world, nominal, seed=seed))

@@ -46,8 +46,11 @@ class SessionLog:
         self._fh = open(self.path, "a", encoding="utf-8")
 
     def write(self, entry: dict[str, Any]) -> None:
-        self._fh.write(json.dumps(entry, separators=(",", ":")) + "\n")
-        self._fh.flush()
+        try:
+            self._fh.write(json.dumps(entry, separators=(",", ":")) + "\n")
+            self._fh.flush()
+        except OSError as exc:           # e.g. no space left: say which file
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
 
     def close(self) -> None:
         if not self._fh.closed:

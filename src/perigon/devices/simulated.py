@@ -20,9 +20,9 @@ reading's noise of (seed, approach, PSD, reading number since the approach), and
 repeat error of (seed, set, table angle) when the procedure announces its steps (the direct
 backend), else of (seed, the approach of the first reading after the indexing) (the emulators,
 whose world outlives a client's reconnection). The same commands therefore give the same data
-whatever happened before: a run that was interrupted and resumed (the station that was cut short
-redone from its start) records exactly what an uninterrupted run records. Distinct commands still
-get independent draws.
+whatever happened before: a run that was interrupted and resumed (`perigon acquire --resume`, which
+acquires a station cut short again from its pose 1: `perigon.acquisition`) records exactly what an
+uninterrupted run records. Distinct commands still get independent draws.
 """
 from __future__ import annotations
 
