@@ -59,6 +59,10 @@ def run(path: Path = DATA, losses=LOSSES) -> dict:
         before = residual_stats(length_residuals(session.nominal, held, anchor0, offset0))
         after = residual_stats(length_residuals(cal.model, held, cal.extra["anchor_mm"],
                                                 cal.extra["length_offset_mm"], cal.extra["tool_mm"]))
+        hard = calibrate_distance(fit_session, loss=loss, prior="none")
+        after_hard = residual_stats(length_residuals(hard.model, held, hard.extra["anchor_mm"],
+                                                     hard.extra["length_offset_mm"], hard.extra["tool_mm"]))
+        hard_rows = {r["name"]: r for r in hard.robot_rows()}
         tool_cal = calibrate_distance(fit_session, loss=loss, free_tool=True)
         after_tool = residual_stats(length_residuals(tool_cal.model, held, tool_cal.extra["anchor_mm"],
                                                      tool_cal.extra["length_offset_mm"], tool_cal.extra["tool_mm"]))
@@ -69,7 +73,13 @@ def run(path: Path = DATA, losses=LOSSES) -> dict:
             "after": {**after, "anchor_mm": cal.extra["anchor_mm"], "length_offset_mm": cal.extra["length_offset_mm"],
                       "solve_s": t_after, "converged": bool(cal.solution.converged)},
             "identified": {n: {"delta": rows[n]["delta"], "std": rows[n]["std"], "unit": rows[n]["unit"]}
-                           for n in cal.free_names()},
+                           for n in cal.identified_names()},
+            "largest_changes": sorted(({"name": n, "delta": r["delta"], "unit": r["unit"],
+                                        "determined_by": r["determined_by"]} for n, r in rows.items()),
+                                      key=lambda v: -abs(v["delta"]) / (1.0 if v["unit"] == "mm" else 0.1))[:3],
+            "after_prior_none": {**after_hard, "converged": bool(hard.solution.converged),
+                                 "identified": {n: {"delta": hard_rows[n]["delta"], "unit": hard_rows[n]["unit"]}
+                                                for n in hard.identified_names()}},
             "after_free_tool": {**after_tool, "tool_mm": tool_cal.extra["tool_mm"],
                                 "held_in_rms_mm": tool_cal.extra["distance"]["residual_rms_mm"]},
             "held_in_after_rms_mm": cal.extra["distance"]["residual_rms_mm"],
@@ -90,16 +100,25 @@ def render(res: dict) -> str:
              "held-out length residual |p - anchor| - (L + offset), mm",
              f"{'loss':<8} {'model':<30} {'RMS (mm)':>9} {'median|r| (mm)':>15} {'max|r| (mm)':>12} {'solve (s)':>10}"]
     for loss, r in res["results"].items():
-        for key, label in (("before", "nominal, anchor+offset fitted"), ("after", "calibrated (params auto)")):
+        for key, label in (("before", "nominal, anchor+offset fitted"), ("after", "calibrated (default prior)"),
+                           ("after_prior_none", "calibrated (--prior none)")):
             s = r[key]
+            solve = f"{s['solve_s']:10.3f}" if "solve_s" in s else f"{'-':>10}"
             lines.append(f"{loss:<8} {label:<30} {s['rms_mm']:9.3f} {s['median_abs_mm']:15.3f} "
-                         f"{s['max_abs_mm']:12.3f} {s['solve_s']:10.3f}")
+                         f"{s['max_abs_mm']:12.3f} {solve}")
     for loss, r in res["results"].items():
         ident = ", ".join(f"{n} {v['delta']:+.3f} {v['unit']} (std {v['std']:.3f})" for n, v in r["identified"].items())
         b, a = r["before"]["rms_mm"], r["after"]["rms_mm"]
-        lines.append(f"{loss}: identified {ident or 'nothing'}; held-out RMS {b:.3f} -> {a:.3f} mm "
-                     f"({100 * (1 - a / b):.1f} % lower); held-in RMS after {r['held_in_after_rms_mm']:.3f} mm; "
-                     f"median row sigma {r['row_sigma_median_mm']:.3f} mm")
+        big = ", ".join(f"{v['name']} {v['delta']:+.3f} {v['unit']} ({v['determined_by']})" for v in r["largest_changes"])
+        lines.append(f"{loss}, default prior: determined by the data: {ident or 'nothing'}; largest changes {big}; "
+                     f"held-out RMS {b:.3f} -> {a:.3f} mm ({100 * (1 - a / b):.1f} % lower); held-in RMS after "
+                     f"{r['held_in_after_rms_mm']:.3f} mm; median row sigma {r['row_sigma_median_mm']:.3f} mm")
+        h = r["after_prior_none"]
+        hid = ", ".join(f"{n} {v['delta']:+.3f} {v['unit']}" for n, v in h["identified"].items())
+        lines.append(f"{loss}, --prior none (hard selection): identified {hid or 'nothing'}; held-out RMS {b:.3f} -> "
+                     f"{h['rms_mm']:.3f} mm: better held out, through a correction no link of an IRB 120 is off by "
+                     "(it stands for the wire attached off the flange centre, which a prior on the DH table "
+                     "rightly refuses to put into a5)")
     for loss, r in res["results"].items():
         t = r["after_free_tool"]
         lines.append(f"{loss} with --free-tool (wire attachment estimated at "

@@ -170,6 +170,14 @@ def swap(name: str) -> Callable[[str], str]:
     return lambda _text, _name=name: ("@" + _name)
 
 
+def resub(pattern: str, new: str) -> Callable[[str], str]:
+    """Replace the first match of a regular expression (the value may carry digits beyond the nominal)."""
+    def edit(text: str) -> str:
+        assert re.search(pattern, text), pattern
+        return re.sub(pattern, new, text, count=1)
+    return edit
+
+
 def sub(old: str, new: str, count: int = 1) -> Callable[[str], str]:
     def edit(text: str) -> str:
         assert old in text, old
@@ -318,7 +326,7 @@ CASES: dict[str, Case] = {
     "model-malformed": model(sub("[calibration]", "[calibration"), "malformed TOML"),
     "model-rig-kind": model(swap("rig.toml"), "not a robot file"),
     "model-truncated": model(lambda t: t[:t.index("identified = [") + 20], "malformed TOML"),
-    "model-nan": model(sub("d = 367.5", "d = nan"), "joint 1: field 'd' must be a finite number"),
+    "model-nan": model(resub(r"\nd = 367\.5[0-9]*\n", "\nd = nan\n"), "joint 1: field 'd' must be a finite number"),
     "model-duplicate-key": model(sub("d = 367.5", "d = 367.5\nd = 367.6"), "malformed TOML"),
     "model-nominal-table-broken": model(sub("[[calibration.nominal_joints]]\na = 0.0",
                                             "[[calibration.nominal_joints]]\nb = 0.0"),

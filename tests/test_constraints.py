@@ -109,18 +109,60 @@ def test_tracker_with_known_frame_residual_is_zero_at_truth_without_noise():
     assert np.abs(r_nom).max() > 0.3
 
 
-def test_point_coincidence_is_zero_for_the_truth_and_not_for_the_nominal():
-    sim = simulate(NOMINAL, RIG, sets=2, seed=0, noise=NoiseSettings.off())
-    from perigon.constraints.point import PointCoincidence
+def table_truth_values(con, sim):
+    """The table-geometry blocks at the simulated truth (plane tilts and offset, table shift and zero
+    angle per placement, PSD1 offset, radius, indexing errors, laser mounting)."""
+    spots, w = con.spots, sim.world
+    vals = {b.name: b.x0.copy() for b in con.blocks()}
+    for p, (nominal_pl, true_pl) in enumerate(zip(RIG.placements, w.placements)):
+        n0, ea, eb = spots.n0_group[p], spots.ea_group[p], spots.eb_group[p]
+        axis = true_pl.axis
+        a, b = axis @ ea / (axis @ n0), axis @ eb / (axis @ n0)
+        h = axis @ (true_pl.center - nominal_pl.center)
+        e1 = nominal_pl.zero_direction - (nominal_pl.zero_direction @ axis) * axis
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(axis, e1)
+        shift = true_pl.center - nominal_pl.center - h * axis
+        gamma = math.atan2(true_pl.zero_direction @ e2, true_pl.zero_direction @ e1)
+        vals["psd_plane"][3 * p:3 * p + 3] = (a, b, h)
+        vals["table"][3 * p:3 * p + 3] = (shift @ e1, shift @ e2, gamma)
+    vals["psd1"][:] = w.psd1_offset_mm
+    vals["radius"][:] = w.radius_mm
+    vals["indexing"][:] = w.indexing_error[:3]
+    vals["laser"][:4] = (*w.laser_offset_mm, *w.laser_tilt)
+    return vals
 
-    spots = BeamSpots(sim.measurements, RIG, NOMINAL, plane_mode="placement")
-    pc = PointCoincidence(spots)
-    vals = {b.name: b.x0 for b in pc.blocks()}
-    r_true, _ = pc.evaluate(State(robot=sim.world.robot, values=vals, want_jacobian=False))
-    r_nom, _ = pc.evaluate(State(robot=NOMINAL, values=vals, want_jacobian=False))
+
+def test_table_geometry_is_zero_for_the_truth_and_not_for_the_nominal():
+    """Every recorded spot lies on its PSD's true centre (to the servo's 1 um), with the rig off in
+    every way the estimator models: placement shift and tilt, radius, PSD1 off the axis, indexing."""
+    from perigon.constraints.table import TableGeometry
+
+    world = {"placement_error_mm": 0.3, "placement_tilt_deg": 0.05, "radius_error_mm": 0.01,
+             "psd1_offset_mm": (0.04, -0.03), "laser_offset_mm": (0.1, -0.05), "laser_tilt_deg": (0.05, 0.02)}
+    sim = simulate(NOMINAL, RIG, sets=3, seed=4, errors="random", noise=NoiseSettings.off(), world_options=world)
+    spots = BeamSpots(sim.measurements, RIG, NOMINAL, plane_mode="placement", laser_free=True, plane_free=True)
+    con = TableGeometry(spots, RIG, NOMINAL)
+    vals = table_truth_values(con, sim)
+    r_true, _ = con.evaluate(State(robot=sim.world.robot, values=vals, want_jacobian=False))
+    nominal_vals = {b.name: b.x0 for b in con.blocks()}
+    r_nom, _ = con.evaluate(State(robot=NOMINAL, values=nominal_vals, want_jacobian=False))
     assert np.abs(r_true).max() < 2e-3          # the servo's 1 um tolerance, nothing else
     assert np.abs(r_nom).max() > 0.05
     assert r_true.size == 2 * len(sim.measurements)
+
+
+def test_table_geometry_whitening_counts_each_pose_once():
+    """Whitened by each pose's own covariance (the joint noise through the spot's joint Jacobian, plus
+    the PSD noise), simulated noise gives whitened residuals of unit variance at the truth."""
+    from perigon.constraints.table import TableGeometry
+
+    sim = simulate(NOMINAL, RIG, sets=20, seed=6, errors="random")
+    spots = BeamSpots(sim.measurements, RIG, NOMINAL, plane_mode="placement", laser_free=True, plane_free=True)
+    con = TableGeometry(spots, RIG, NOMINAL)
+    r, _ = con.evaluate(State(robot=sim.world.robot, values=table_truth_values(con, sim), want_jacobian=False))
+    z = con.whiten(r)
+    assert 0.8 < np.std(z) < 1.2, np.std(z)
 
 
 def test_robot_block_jacobian_uses_every_parameter_column():

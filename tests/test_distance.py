@@ -223,17 +223,25 @@ def test_irb120_split_is_the_first_700_rows():
 
 
 def test_irb120_held_out_residual_improves_on_the_nominal():
-    """Measured: held-out RMS 3.75 -> 2.73 mm (linear), 3.88 -> 2.56 mm (soft_l1)."""
+    """Measured: held-out RMS with the default prior 3.75 -> 3.61 mm (linear), 3.88 -> 3.80 mm
+    (soft_l1); with --prior none (hard selection, a5 -9.7 mm) 3.75 -> 2.73 mm, 3.88 -> 2.56 mm."""
     res = _bench().run()
     for loss in ("linear", "soft_l1"):
         r = res["results"][loss]
-        before, after = r["before"], r["after"]
+        before, after, hard = r["before"], r["after"], r["after_prior_none"]
         assert 3.4 < before["rms_mm"] < 4.2            # the nominal model on this split
-        assert after["converged"]
-        assert after["rms_mm"] < before["rms_mm"] - 0.7
-        assert after["median_abs_mm"] < before["median_abs_mm"] - 0.3
-        assert r["identified"], "the calibration identified nothing"
-    assert res["results"]["soft_l1"]["after"]["rms_mm"] < res["results"]["linear"]["after"]["rms_mm"]
+        assert after["converged"] and hard["converged"]
+        # the default (prior) never makes the held-out rows worse than the nominal model
+        # (the median |r| moves by a few per cent either way: with a plausible DH table these data are
+        # mostly not explained by geometry; see bench_distance)
+        assert after["rms_mm"] < before["rms_mm"]
+        assert after["median_abs_mm"] < 1.05 * before["median_abs_mm"]
+        # no physically implausible correction under the prior (a link off by more than 1 mm)
+        assert all(abs(v["delta"]) < 1.0 for v in r["largest_changes"] if v["unit"] == "mm")
+        # hard selection: the large a5 stand-in for the wire attachment, better held out
+        assert hard["rms_mm"] < before["rms_mm"] - 0.7
+        assert "a5" in hard["identified"] and hard["identified"]["a5"]["delta"] < -5.0
+    assert res["results"]["soft_l1"]["after_prior_none"]["rms_mm"] < res["results"]["linear"]["after_prior_none"]["rms_mm"]
     # the figure of the method notes (~2.6 mm) is the in-sample fit on all rows, not this split
     assert 2.4 < res["reference_all_rows_in_sample"]["rms_mm"] < 2.8
 

@@ -48,8 +48,9 @@ def noisy():
 
 
 def test_tracker_recovers_the_truth_in_the_identifiable_subspace(clean):
+    """--prior none and the reflector known (at the flange, as simulated): the exact algebra."""
     sim, ses = clean
-    cal = calibrate(ses, "tracker")
+    cal = calibrate(ses, "tracker", prior="none", tool_free=False)
     assert cal.solution.converged
     assert cal.residual_rms < 1e-9
     # everything a flange position can show is the truth: new configurations, registered
@@ -68,9 +69,26 @@ def test_tracker_recovers_the_truth_in_the_identifiable_subspace(clean):
         assert abs(est[k] - true[k]) < 1e-6, n
 
 
+def test_tracker_with_the_prior_and_the_reflector_free_still_places_the_tool_point(clean):
+    """Default prior, reflector offset estimated: noise-free data pin every position after the base
+    and TCP fit to well below a micrometre, though the last link's parameters now stay at the prior."""
+    from perigon.validate import tool_registered_errors
+
+    sim, ses = clean
+    cal = calibrate(ses, "tracker")
+    assert cal.solution.converged
+    rng = np.random.default_rng(7)
+    q = sample_configurations(NOMINAL, 200, rng)
+    pts = measure(sim.world, q, rng)
+    errors, _ = tool_registered_errors(cal.model, pts)
+    assert errors.max() < 0.005          # the prior's pull on noise-free data: a few um (noise floor 0.023 mm)
+    assert {"a6", "d6", "theta6"} <= set(cal.unidentifiable())
+    assert "reflector" in dict(cal.dropped())["d6"]
+
+
 def test_pec_drives_its_residual_to_zero_and_matches_the_truth_projection(clean):
     sim, ses = clean
-    cal = calibrate(ses, "pec")
+    cal = calibrate(ses, "pec", prior="none")
     assert cal.solution.converged
     # table indexing errors are part of the (noise-free) world: a few thousandths of a degree
     cons, _ = build_constraints("pec", ses)
@@ -89,20 +107,36 @@ def test_pec_drives_its_residual_to_zero_and_matches_the_truth_projection(clean)
     assert np.allclose(est, proj, rtol=0.05, atol=0.05 * np.abs(proj).max())
 
 
-def test_pec_report_names_what_no_relative_constraint_can_see(noisy):
+@pytest.mark.parametrize("prior", ["none", "default"])
+def test_pec_report_names_what_no_relative_constraint_can_see(noisy, prior):
     _, ses = noisy
-    cal = calibrate(ses, "pec")
+    cal = calibrate(ses, "pec", prior=prior)
     dropped = set(cal.unidentifiable())
     assert {"theta1", "d1", "d6", "theta6"} <= dropped
     reasons = dict(cal.dropped())
     assert "base axis" in reasons["theta1"] and "base axis" in reasons["d1"]
     assert "beam" in reasons["d6"] and "beam" in reasons["theta6"]
     assert any(name == "uniform scale" for name, _ in cal.selection.directions)
-    # what is left out stays exactly at nominal: never wild values
+    # what is left out stays at nominal: exactly without a prior, to far below its sd with one
     names = NOMINAL.param_names()
+    sd = dict(zip(names, identify_prior_sd()))
     for n in dropped:
         k = names.index(n)
-        assert cal.model.vector()[k] == NOMINAL.vector()[k]
+        if prior == "none":
+            assert cal.model.vector()[k] == NOMINAL.vector()[k]
+        else:
+            # a parameter the data cannot determine on its own still moves within a combination that
+            # they do determine (split between its members by their prior variances), never far
+            assert abs(cal.model.vector()[k] - NOMINAL.vector()[k]) < sd[n]
+    for n in ("theta1", "d6", "theta6"):
+        k = names.index(n)
+        assert abs(cal.model.vector()[k] - NOMINAL.vector()[k]) < 0.01 * sd[n]
+
+
+def identify_prior_sd():
+    from perigon.identify import Prior
+
+    return Prior().sd(NOMINAL)
 
 
 def test_radius_sees_the_scale_but_not_the_base(noisy):
@@ -114,12 +148,14 @@ def test_radius_sees_the_scale_but_not_the_base(noisy):
 
 def test_tracker_with_estimated_frame_names_theta1_and_d1(noisy):
     _, ses = noisy
-    cal = calibrate(ses, "tracker")
+    cal = calibrate(ses, "tracker", tool_free=False)
     dropped = set(cal.unidentifiable())
     assert {"theta1", "d1"} <= dropped
     assert "tracker frame" in dict(cal.dropped())["theta1"]
-    assert "d6" not in dropped        # a tracker sees the flange point, so it sees d6
-    known = calibrate(ses, "tracker", tracker_frame="known")
+    assert "d6" not in dropped        # a tracker on the flange point itself sees d6 ...
+    free_tool = calibrate(ses, "tracker")
+    assert "d6" in set(free_tool.unidentifiable())      # ... a reflector of unknown offset does not
+    known = calibrate(ses, "tracker", tracker_frame="known", tool_free=False)
     assert "theta1" not in set(known.unidentifiable())
 
 
@@ -165,7 +201,7 @@ def test_listed_parameters_that_are_not_identifiable_stay_at_nominal(noisy):
     """A listed parameter faces the same identifiability test: theta1 is null for pec, and left free
     it wandered to tens of degrees (with a std of thousands) and dragged a2 off by millimetres."""
     _, ses = noisy
-    cal = calibrate(ses, "pec", params="a2,theta1,d3")
+    cal = calibrate(ses, "pec", params="a2,theta1,d3", prior="none")
     assert set(cal.free_names()) == {"a2", "d3"}
     reasons = dict(cal.dropped())
     assert "listed" in reasons["theta1"] and "NOT identifiable" in reasons["theta1"]
@@ -177,6 +213,6 @@ def test_listed_parameters_that_are_not_identifiable_stay_at_nominal(noisy):
 def test_paper_parameter_set_lets_pec_run_away_along_the_scale(noisy):
     """Eq. (12) keeps every length free: angles cannot fix the scale, and theta1/d1 are null."""
     sim, ses = noisy
-    cal = calibrate(ses, "pec", params="paper")
+    cal = calibrate(ses, "pec", params="paper", prior="none")
     reasons = dict(cal.dropped())
     assert "NOT identifiable" in reasons["theta1"] and "NOT identifiable" in reasons["d1"]

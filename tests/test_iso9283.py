@@ -88,7 +88,8 @@ def test_cli_validate_iso9283(tmp_path, capsys):
     sim = tmp_path / "sim"
     assert main(["simulate", "--out", str(sim), "--sets", "3", "--seed", "2", "--tracker-points", "30"]) == 0
     model = tmp_path / "m.toml"
-    assert main(["calibrate", str(sim), "--method", "tracker", "--out", str(model)]) == 0
+    # the simulated tracker measures the flange itself here: the reflector offset is known (0, 0, 0)
+    assert main(["calibrate", str(sim), "--method", "tracker", "--fix", "tool", "--out", str(model)]) == 0
     capsys.readouterr()
     assert main(["validate", str(model), str(sim / "tracker.csv"), "--iso9283", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)["iso9283"]

@@ -42,11 +42,13 @@ def run(capsys, *argv):
 ])
 def test_rank_deficient_problems_name_what_is_dropped_and_hold_it_at_nominal(session, tmp_path, capsys, method,
                                                                              params, null):
+    """--prior none: what the data cannot determine is held exactly at nominal, with no std."""
     out = tmp_path / "m.toml"
     code, text, err = run(capsys, "calibrate", str(session), "--method", method, "--params", params,
-                          "--out", str(out), "--json")
+                          "--prior", "none", "--out", str(out), "--json")
     assert code == 0, err
     doc = json.loads(text)
+    assert doc["prior"] is None
     assert null <= set(doc["unidentifiable"])
     for name in null:
         assert name in doc["reasons"]
@@ -64,11 +66,46 @@ def test_rank_deficient_problems_name_what_is_dropped_and_hold_it_at_nominal(ses
         assert model.vector()[k] == NOMINAL.vector()[k], name
     # and the text output names each dropped parameter under "left out"
     code, text, _ = run(capsys, "calibrate", str(session), "--method", method, "--params", params,
-                        "--out", str(tmp_path / "m2.toml"))
+                        "--prior", "none", "--out", str(tmp_path / "m2.toml"))
     assert code == 0
     left_out = text.split("left out (held at nominal) and why:")[1]
     for name in null:
         assert f"  {name}: " in left_out
+
+
+@pytest.mark.parametrize("method, params, null", [
+    ("pec", "theta1,a2,d3,d6", {"theta1", "d6"}),
+    ("pec", "auto", {"theta1", "d1", "d6", "theta6"}),
+    ("tracker", "theta1,d1,a2,alpha2,theta6", {"theta1", "d1", "theta6"}),
+])
+def test_with_the_prior_what_the_data_cannot_see_keeps_its_prior(session, tmp_path, capsys, method, params, null):
+    """The default prior: a structurally unseen parameter is 'unidentifiable', its posterior std is its
+    prior std (the data add nothing), its value stays at nominal to far below its std, and the reason
+    says why in words; nothing runs away."""
+    out = tmp_path / "m.toml"
+    code, text, err = run(capsys, "calibrate", str(session), "--method", method, "--params", params,
+                          "--out", str(out), "--json")
+    assert code == 0, err
+    doc = json.loads(text)
+    assert doc["prior"]["length_mm"] == identify.DEFAULT_PRIOR_LENGTH_MM
+    assert null <= set(doc["unidentifiable"])
+    rows = {p["name"]: p for p in doc["parameters"]}
+    for name in null:
+        p = rows[name]
+        assert p["status"] == "unidentifiable" and p["determined_by"] == "prior"
+        assert p["std"] == pytest.approx(p["prior_std"], rel=0.02), p
+        assert abs(p["delta"]) < 0.01 * p["prior_std"], p
+        assert name in doc["reasons"]
+    for p in doc["parameters"]:
+        assert abs(p["delta"]) < 5 * p["prior_std"], p
+        assert p["std"] <= p["prior_std"] * (1 + 1e-9)          # data never add uncertainty
+        assert (p["status"] == "unidentifiable") == (p["determined_by"] == "prior")
+    code, text, _ = run(capsys, "calibrate", str(session), "--method", method, "--params", params,
+                        "--out", str(tmp_path / "m2.toml"))
+    assert code == 0
+    part = text.split("not determined by these data (they keep their prior, nominal, values) and why:")[1]
+    for name in null:
+        assert f"  {name}: " in part
 
 
 # ---------------------------------------------------------------------------------------------- no convergence

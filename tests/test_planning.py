@@ -1,7 +1,7 @@
-"""Pose planning, the full-rig estimator and the identifiable floor (issue 6's targets).
+"""Pose planning and the full-rig estimator on planned sessions (issues 6 and 12).
 
-Every target is checked on simulated sessions of the default ER3B-C30 with the paper's Table 1
-errors, using the PSD rig only (the laser tracker only validates).
+Accuracy is checked on seeded random robots (every DH length +-0.3 mm, every angle +-0.05 deg) as
+well as on the paper's Table 1, using the PSD rig only (the laser tracker only validates).
 """
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from perigon.calibrate import Session, calibrate
-from perigon.floor import floor_validation
+from perigon.cli import main
 from perigon.model import load_robot
-from perigon.plan import load_plan, paper_plan
-from perigon.planning import plan_index, plan_poses
-from perigon.rig import default_rig
+from perigon.plan import Plan, load_plan, paper_plan
+from perigon.planning import nominal_joints, plan_index, plan_poses, shipped_plan
+from perigon.rig import Placement, default_rig
 from perigon.sim.run import simulate
 from perigon.sim.world import NoiseSettings, robot_errors
 from perigon.validate import validate
@@ -29,12 +29,6 @@ SEEDS = (0, 1, 2)
 @pytest.fixture(scope="module")
 def plan10():
     return plan_poses(NOMINAL, RIG, n_sets=10, seed=0)
-
-
-@pytest.fixture(scope="module")
-def plan50():
-    """The known-tool-length scenario: laser mounting known, I-optimal, 50 sets."""
-    return plan_poses(NOMINAL, RIG, n_sets=50, seed=0, laser_free=False, index="I")
 
 
 @pytest.fixture(scope="module")
@@ -51,22 +45,23 @@ def known_tool(tmp_path_factory):
 
 def run(plan, seed, errors="paper-table1", method="combined", noise=NoiseSettings(), world=None, **options):
     sim = simulate(NOMINAL, RIG, seed=seed, plan=plan, errors=errors, noise=noise, world_options=world)
-    rig = plan.apply_to(RIG) if plan else RIG
-    ses = Session(nominal=NOMINAL, nominal_id="er3b-c30", rig=rig, measurements=sim.measurements)
+    ses = Session(nominal=NOMINAL, nominal_id="er3b-c30", rig=sim.world.rig, measurements=sim.measurements)
     cal = calibrate(ses, method, **options)
-    reg = validate(NOMINAL, cal.model, sim.tracker).summary()["registered"]["calibrated"]
-    return sim, ses, cal, reg
+    v = validate(NOMINAL, cal.model, sim.tracker).summary()
+    return sim, ses, cal, v
 
 
-def test_planned_plan_sees_more_than_the_papers(plan10):
-    assert plan10.value > 1.0 and plan10.paper_value < 1e-6
-    assert plan10.seen == len(plan10.columns) > plan10.paper_seen
+def test_planned_plan_predicts_far_better_than_the_papers(plan10):
+    assert plan10.index == "I" and plan10.predicted_mm is not None
+    assert plan10.predicted_mm < 0.2 * plan10.paper_predicted_mm
+    assert plan10.value == pytest.approx(1.0 / plan10.predicted_mm)
+    assert plan10.seen > plan10.paper_seen
     plan = plan10.plan
-    assert plan.n_sets == 10 and 1 < len(plan.placements) <= 3
+    assert plan.n_sets == 10 and 1 <= len(plan.placements) <= 3
     tilts = [math.degrees(t.tilt) for s in plan.sets for t in s.targets]
-    assert max(tilts) > 5.0 and max(tilts) <= 20.0
+    assert max(tilts) > 10.0 and max(tilts) <= 45.0
     # the index is what plan_index recomputes for the written plan
-    again = plan_index(NOMINAL, RIG, plan, "O1", visible_names=plan10.columns)
+    again = plan_index(NOMINAL, RIG, plan, "I")
     assert again == pytest.approx(plan10.value, rel=1e-6)
 
 
@@ -81,44 +76,103 @@ def test_plan_file_round_trip_and_acquisition(plan10, tmp_path):
     assert set(sim.measurements.placement.tolist()) == set(range(len(plan.placements)))
 
 
-def test_combined_on_a_planned_set_is_within_1_2_of_the_floor(plan10):
+def test_the_shipped_plan_is_what_the_planner_makes(plan10):
+    """The demo reads its planned session from a file: it must be the planner's own output."""
+    shipped = shipped_plan(NOMINAL, RIG, 10)
+    assert shipped.n_sets == plan10.plan.n_sets
+    for a, b in zip(shipped.sets, plan10.plan.sets):
+        assert a.placement == b.placement
+        for ta, tb in zip(a.targets, b.targets):
+            assert (ta.station, ta.wrist) == (tb.station, tb.wrist)
+            assert ta.roll == pytest.approx(tb.roll, abs=1e-9) and ta.tilt == pytest.approx(tb.tilt, abs=1e-9)
+            assert np.allclose(ta.q_hint, tb.q_hint, atol=1e-9)
+    for pa, pb in zip(shipped.placements, plan10.plan.placements):
+        assert np.allclose(pa.center, pb.center)
+
+
+def test_one_placement_still_gives_the_sets_asked_for():
+    """Issue 12: --sets 10 --placements 1 used to return 6 sets silently."""
+    res = plan_poses(NOMINAL, RIG, n_sets=10, max_placements=1, seed=0)
+    assert res.plan.n_sets == 10 and len(res.plan.placements) == 1
+
+
+def test_a_plan_is_kept_when_the_papers_plan_cannot_be_judged():
+    """The paper's plan (vertical beams on the rig's own placement) can be out of reach where the
+    planner's other placements are not: the plan is returned and the comparison said unavailable."""
+    far = replace(RIG, placements=(Placement(center=np.array([700.0, 0.0, -300.0]), axis=np.array([0.0, 0.0, 1.0]),
+                                             zero_direction=np.array([1.0, 0.0, 0.0])),))
+    res = plan_poses(NOMINAL, far, n_sets=4, seed=0, candidates=200)
+    assert res.plan.n_sets == 4
+    assert res.paper_value is None and "could not be judged" in res.paper_note
+
+
+def test_the_papers_plan_is_judged_on_the_joints_the_acquisition_commands():
+    plan = paper_plan(10)
+    q, ok = nominal_joints(NOMINAL, RIG, plan, strict=False)
+    assert ok.all()
+    sim = simulate(NOMINAL, RIG, seed=0, plan=plan, errors="none", noise=NoiseSettings.off())
+    meas = sim.measurements
+    acquired = meas.q.reshape(10, 5, 2, -1)      # rows are set, station O..D, pose
+    assert np.abs(acquired - q).max() < 1e-6
+
+
+def test_plan_cli_reports_progress_and_the_prediction(tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    RIG.save(rig)
+    out = tmp_path / "plan.toml"
+    assert main(["plan", "--robot", "er3b-c30", "--rig", str(rig), "--out", str(out), "--sets", "4",
+                 "--candidates", "100"]) == 0
+    text, err = capsys.readouterr()
+    assert "predicted error after base+TCP fit (mm)" in text
+    assert "set 4 of 4 chosen" in err and "solving the IK" in err
+    assert load_plan(out).n_sets == 4
+
+
+def test_combined_on_a_planned_session_nears_the_noise_floor_on_random_robots(plan10):
+    """Random robots (the benchmark's distribution), laser mounting and d6 unknown: after the base and
+    TCP fit the PSD rig alone lands within 1.6 x the noise floor (bench_accuracy: 0.024-0.033 mm)."""
     for seed in SEEDS:
-        sim, ses, cal, reg = run(plan10.plan, seed)
-        floor = floor_validation(ses, sim).summary()["registered"]["calibrated"]["mean_mm"]
-        assert reg["mean_mm"] <= 1.2 * floor, (seed, reg["mean_mm"], floor)
+        sim, _, cal, v = run(plan10.plan, seed, errors="random",
+                             world={"laser_offset_mm": (0.15, -0.1), "laser_tilt_deg": (0.05, 0.08)})
+        floor = validate(NOMINAL, sim.world.robot, sim.tracker).summary()["registered_tool"]["calibrated"]["mean_mm"]
+        after = v["registered_tool"]["calibrated"]["mean_mm"]
+        assert after <= 1.6 * floor, (seed, after, floor)
         assert {"d6", "theta6", "theta1", "d1"} <= set(cal.unidentifiable())
 
 
-# The 50-set plan is not stable under rounding: the greedy choice among nearly equal candidates (and
-# the reachability tests) flips when the kinematics change in the 13th digit. Planning with one link
-# length moved by +-1e-12 mm, these validation figures ranged over max 0.047-0.085 mm and mean
-# 0.024-0.036 mm (measured on two kinematics implementations that agree to 3e-13 mm). The bounds
-# below cover that spread; tighter ones would test the rounding, not the method.
-KNOWN_TOOL_MAX_MM, KNOWN_TOOL_MEAN_MM = 0.09, 0.04
+def test_combined_planned_on_table1_reaches_tracker_class():
+    _, _, _, v = run(shipped_plan(NOMINAL, RIG, 10), 0)
+    assert v["registered_tool"]["calibrated"]["mean_mm"] <= 0.040
 
 
-def test_known_tool_length_reaches_tracker_class_accuracy(plan50, known_tool):
-    means = []
-    for seed in SEEDS:
-        _, _, cal, reg = run(plan50.plan, seed, errors=known_tool, laser_free=False)
-        assert reg["max_mm"] <= KNOWN_TOOL_MAX_MM, (seed, reg)
-        means.append(reg["mean_mm"])
-    assert np.mean(means) <= KNOWN_TOOL_MEAN_MM, means
+def test_rig_errors_the_user_does_not_know_are_estimated_or_harmless(plan10):
+    """Plate radius 5 um off rig.toml, PSD1 0.05 mm off the table axis, the table 0.5 mm / 0.05 deg away
+    from the plan: combined estimates PSD1's offset and stays near the noise floor."""
+    world = {"radius_error_mm": 0.005, "psd1_offset_mm": (0.05, 0.0), "placement_error_mm": 0.5,
+             "placement_tilt_deg": 0.05}
+    for seed in SEEDS[:2]:
+        sim, _, cal, v = run(plan10.plan, seed, errors="random", world=world)
+        assert v["registered_tool"]["calibrated"]["mean_mm"] <= 0.045
+        psd1 = cal.nuisance()["psd1"]
+        assert psd1["psd1_offset_a_mm"] == pytest.approx(0.05, abs=0.01)
+        assert abs(psd1["psd1_offset_b_mm"]) < 0.01
 
 
-def test_cheap_table_the_closure_keeps_combined_on_target_while_pec_degrades(plan50, known_tool):
+def test_cheap_table_the_closure_keeps_combined_on_target_while_pec_degrades(plan10):
+    """A table with 0.05 deg indexing errors: combined estimates them (their sum is 0, the closure) and
+    stays where it was; pec, which takes every interval as 90 deg, degrades."""
     cheap = replace(NoiseSettings(), indexing_sigma_rad=math.radians(0.05))
-    means = []
-    for seed in SEEDS:
-        _, _, cal, reg = run(plan50.plan, seed, errors=known_tool, noise=cheap, laser_free=False)
-        assert reg["max_mm"] <= KNOWN_TOOL_MAX_MM, (seed, reg)
-        means.append(reg["mean_mm"])
-        # the estimated interval errors are the table's
-        eps = cal.nuisance()["indexing"]
-        assert abs(eps["eps_AB_deg"]) > 0.005 or abs(eps["eps_BC_deg"]) > 0.005
-    assert np.mean(means) <= KNOWN_TOOL_MEAN_MM, means
-    pec_good = np.mean([run(None, s, method="pec")[3]["mean_mm"] for s in SEEDS])
-    pec_cheap = np.mean([run(None, s, method="pec", noise=cheap)[3]["mean_mm"] for s in SEEDS])
+    for seed in SEEDS[:2]:
+        _, _, cal, good = run(plan10.plan, seed)
+        _, _, cal_c, bad_table = run(plan10.plan, seed, noise=cheap)
+        g = good["registered_tool"]["calibrated"]["mean_mm"]
+        c = bad_table["registered_tool"]["calibrated"]["mean_mm"]
+        assert c <= 1.15 * g + 0.003, (seed, g, c)
+        eps = cal_c.nuisance()["indexing"]
+        assert max(abs(eps["eps_AB_deg"]), abs(eps["eps_BC_deg"]), abs(eps["eps_CD_deg"])) > 0.01
+    pec_good = np.mean([run(None, s, method="pec")[3]["registered"]["calibrated"]["mean_mm"] for s in SEEDS])
+    pec_cheap = np.mean([run(None, s, method="pec", noise=cheap)[3]["registered"]["calibrated"]["mean_mm"]
+                         for s in SEEDS])
     assert pec_cheap > 1.2 * pec_good, (pec_good, pec_cheap)
 
 
@@ -146,13 +200,34 @@ def test_laser_drift_is_seen_and_estimated(plan10):
     """A pointing drift of 0.1 deg/h (a diode laser warming up; the acquisition takes ~25 min) biases
     the combined estimate; with --drift the estimator recovers the drift rate and the bias goes."""
     world = {"laser_drift_deg_per_h": (0.1, 0.0)}
-    base = [run(plan10.plan, s)[3]["mean_mm"] for s in SEEDS]
+
+    def tool(v):
+        return v["registered_tool"]["calibrated"]["mean_mm"]
+
+    base = [tool(run(plan10.plan, s)[3]) for s in SEEDS]
     drifting = [run(plan10.plan, s, world=world) for s in SEEDS]
     with_model = [run(plan10.plan, s, world=world, drift=True) for s in SEEDS]
-    worse = np.mean([d[3]["mean_mm"] for d in drifting])
-    fixed = np.mean([d[3]["mean_mm"] for d in with_model])
-    assert worse > np.mean(base) + 0.02
-    assert fixed < worse and fixed < np.mean(base) * 1.05
+    worse = np.mean([tool(d[3]) for d in drifting])
+    fixed = np.mean([tool(d[3]) for d in with_model])
+    assert worse > np.mean(base) + 0.01
+    assert fixed < worse and fixed < np.mean(base) * 1.1
     for _, _, cal, _ in with_model:
         rate = cal.nuisance()["laser"]["laser_drift_tx_deg_per_h"]
         assert rate == pytest.approx(0.1, rel=0.10)
+
+
+def test_known_tool_length_and_mounting_reach_tracker_class_after_base_fit(plan10, known_tool):
+    """With d6 known (a TCP measurement) and the laser mounting known, the registered figure itself
+    (no TCP fit) is tracker class."""
+    means = []
+    for seed in SEEDS:
+        _, _, _, v = run(plan10.plan, seed, errors=known_tool, laser_free=False)
+        means.append(v["registered"]["calibrated"]["mean_mm"])
+    assert np.mean(means) <= 0.04, means
+
+
+def test_plan_sets_are_honoured_for_plan_objects_without_placements():
+    """A plan without its own placements uses the rig's (the paper's plan)."""
+    plan = Plan("x", paper_plan(2).sets)
+    q, ok = nominal_joints(NOMINAL, RIG, plan)
+    assert q.shape == (2, 5, 2, 6) and ok.all()

@@ -55,7 +55,8 @@ def test_example_folder_is_complete_and_calibrates(tmp_path, capsys):
     out = tmp_path / "m.toml"
     assert main(["calibrate", str(EXAMPLE), "--method", "pec", "--out", str(out)]) == 0
     table = tomllib.loads(out.read_text())["calibration"]
-    assert table["converged"] and table["method"] == "pec" and len(table["identified"]) >= 3
+    assert table["converged"] and table["method"] == "pec"
+    assert len(table["identified"]) + len(table["partly_identified"]) >= 3
     capsys.readouterr()
     assert main(["validate", str(out), str(EXAMPLE / "tracker.csv"), "--json"]) == 0
     import json

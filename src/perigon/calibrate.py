@@ -24,8 +24,8 @@ import numpy as np
 from . import __version__
 from .constraints.base import ROBOT
 from .errors import InputError
-from .identify import (DEFAULT_THRESHOLD, PAPER_PARAMS, Problem, Selection, Solution, default_candidates,
-                       parse_params, select_parameters, solve)
+from .identify import (DEFAULT_THRESHOLD, PAPER_PARAMS, Prior, Problem, Selection, Solution, default_candidates,
+                       determined_by, parse_params, prior_vector, resolve_prior, select_parameters, solve)
 from .measurements import (DistanceSamples, Measurements, TrackerPoints, check_against, check_tracker_against,
                            read_measurements, read_tracker)
 from .model import RobotModel, builtin_names, load_robot
@@ -108,33 +108,87 @@ class Calibration:
     #: method-specific entries added to the [calibration] table and the --json report (e.g. the
     #: distance method's anchor_mm, length_offset_mm and its [calibration.distance] statistics)
     extra: dict = field(default_factory=dict)
+    #: the prior on the robot parameters (None: hard selection, ``--prior none``)
+    prior: Prior | None = None
 
     # -------------------------------------------------------------- reporting
     def robot_rows(self) -> list[dict]:
-        """One row per candidate parameter: name, unit, nominal, identified, delta, std (mm / deg)."""
+        """One row per candidate parameter: name, unit, nominal, identified, delta, std (posterior),
+        prior_std (mm / deg), determined_by ("data", "data and prior", "prior") and status."""
         nominal = self.session.nominal
         names = nominal.param_names()
         vec0, vec = nominal.vector(), self.model.vector()
         std = self.robot_std()
+        prior = self.prior.sd(nominal) if self.prior is not None else None
+        unident = set(self.unidentifiable())
         rows = []
-        dropped = {n for n, _ in self.dropped()}
         for name in self.candidates:
             k = names.index(name)
             length = RobotModel.is_length(name)
             conv = (lambda v: v) if length else math.degrees
             s = std.get(name)
-            rows.append({"name": name, "unit": "mm" if length else "deg", "nominal": _clean(conv(vec0[k])),
-                         "identified": _clean(conv(vec[k])), "delta": _clean(conv(vec[k] - vec0[k])),
-                         "std": None if s is None or not math.isfinite(s) else _clean(conv(s)),
-                         "status": "unidentifiable" if name in dropped and name not in self.free_names()
-                         else "identified"})
+            row = {"name": name, "unit": "mm" if length else "deg", "nominal": _clean(conv(vec0[k])),
+                   "identified": _clean(conv(vec[k])), "delta": _clean(conv(vec[k] - vec0[k])),
+                   "std": None if s is None or not math.isfinite(s) else _clean(conv(s)),
+                   "status": "unidentifiable" if name in unident else "identified"}
+            if prior is not None:
+                row["prior_std"] = _clean(conv(prior[k]))
+                row["determined_by"] = self.determination().get(name, "prior")
+                if row["determined_by"] == "data and prior":
+                    row["status"] = "partly identified"
+            else:
+                row["determined_by"] = "prior" if name in unident else "data"
+            rows.append(row)
         return rows
 
+    def determination(self) -> dict[str, str]:
+        """Per free robot parameter: "data", "data and prior" or "prior" (posterior vs prior sd)."""
+        if self.problem is None or self.solution.prior_sd is None:
+            return {}
+        out = {}
+        for k in np.flatnonzero(self.solution.free):
+            if self.problem.block_of[k] == ROBOT:
+                out[self.problem.names[k]] = determined_by(float(self.solution.std[k]),
+                                                           float(self.solution.prior_sd[k]))
+        return out
+
     def free_names(self) -> list[str]:
+        """Robot parameters the solver moved (with a prior: every candidate)."""
         if self.problem is None:
             return [n for n in self.candidates]
         return [self.problem.names[k] for k in np.flatnonzero(self.solution.free)
                 if self.problem.block_of[k] == ROBOT]
+
+    def identified_names(self) -> list[str]:
+        """Robot parameters the data determine (with a prior: posterior sd at most half the prior's;
+        the "partly identified" ones, between half and 0.9 times, are in `partly_identified_names`)."""
+        if self.prior is not None and self.problem is not None:
+            det = self.determination()
+            return [n for n in self.free_names() if det.get(n) == "data"]
+        unident = set(self.unidentifiable())
+        return [n for n in self.free_names() if n not in unident]
+
+    def partly_identified_names(self) -> list[str]:
+        """Robot parameters that data and prior determine together (0.5 < posterior/prior sd < 0.9)."""
+        det = self.determination()
+        return [n for n in self.free_names() if det.get(n) == "data and prior"]
+
+    def directions_determined(self) -> int | None:
+        """How many independent combinations of the robot parameters the data determine better than
+        the prior does (singular values above 1 of the whitened data Jacobian with columns scaled by
+        the prior sd, nuisance unknowns marginalised); None without a prior."""
+        if self.prior is None or self.problem is None or self.solution.covariance.size == 0:
+            return None
+        free = np.flatnonzero(self.solution.free)
+        rob = np.array([self.problem.block_of[k] == ROBOT for k in free])
+        sd = self.solution.prior_sd[free]
+        cov = self.solution.covariance
+        # posterior precision minus prior precision over the robot columns = the data's information
+        post_prec = np.linalg.pinv(cov[np.ix_(rob, rob)], hermitian=True)
+        d = sd[rob]
+        data = post_prec - np.diag(1.0 / d ** 2)
+        ev = np.linalg.eigvalsh(d[:, None] * data * d[None, :])
+        return int(np.sum(ev > 1.0))
 
     def robot_std(self) -> dict[str, float]:
         if self.problem is None:
@@ -143,16 +197,105 @@ class Calibration:
                 if self.problem.block_of[k] == ROBOT}
 
     def dropped(self) -> list[tuple[str, str]]:
+        """(name, reason in words) of every unknown that the data do not determine."""
         if self.selection is None:
             free = set(self.candidates)
             return [(n, "not in the paper's eq. (12) parameter set") for n in
                     default_candidates(self.session.nominal) if n not in free]
-        return self.selection.dropped
+        if self.prior is None:
+            return self.selection.dropped
+        causes = self.selection.causes
+        robot_names = set(self.session.nominal.param_names())
+        det = self.determination()
+        std = self.robot_std()
+        names = self.session.nominal.param_names()
+        prior = dict(zip(names, self.prior.sd(self.session.nominal)))
+        delta = dict(zip(names, self.model.vector() - self.session.nominal.vector()))
+        out = []
+        for name in self.candidates:
+            if det.get(name) != "prior":
+                continue
+            length = RobotModel.is_length(name)
+            conv = (lambda v: v) if length else math.degrees
+            unit = "mm" if length else "deg"
+            why = causes.get(name) or (f"the data barely constrain it (posterior sd {conv(std[name]):.3g} {unit} "
+                                       f"against the prior's {conv(prior[name]):.3g} {unit})")
+            if abs(delta[name]) <= 0.05 * prior[name]:
+                then = "it stays at its nominal value (the prior's)"
+            else:
+                then = (f"on its own it keeps the prior's uncertainty, yet it moved by {conv(delta[name]):+.3g} {unit} "
+                        "as part of combinations of parameters that the data do determine")
+            out.append((name, f"{why}; {then}"))
+        out += [(n, w) for n, w in self.selection.dropped if n not in robot_names]
+        return out
 
     def unidentifiable(self) -> list[str]:
         robot_names = set(self.session.nominal.param_names())
+        if self.prior is not None and self.problem is not None:
+            det = self.determination()
+            return [n for n in self.candidates if det.get(n, "prior") == "prior"]
         free = set(self.free_names())
         return [n for n, _ in self.dropped() if n in robot_names and n not in free]
+
+    def robot_covariances(self) -> tuple[np.ndarray, np.ndarray]:
+        """(prior, posterior) covariance (5n, 5n) of the robot parameter error, vector order, mm and rad.
+
+        The prior is the calibration's (perigon's defaults where it used none) on the candidates;
+        the posterior is the solution's covariance on the parameters it estimated and the prior on
+        those it held at nominal (their error is still there, just not estimated)."""
+        nominal = self.session.nominal
+        names = nominal.param_names()
+        sd = (self.prior or Prior()).sd(nominal)
+        cand = np.array([n in set(self.candidates) for n in names])
+        prior = np.diag(np.where(cand, sd, 0.0) ** 2)
+        post = prior.copy()
+        if self.problem is None or self.solution.covariance.size == 0:
+            return prior, post
+        o = self.problem.offsets[ROBOT]
+        free = np.flatnonzero(self.solution.free)
+        pos = {k: i for i, k in enumerate(free)}
+        est = [k - o for k in free if self.problem.block_of[k] == ROBOT]
+        rows = [pos[k + o] for k in est]
+        est = np.array(est, dtype=int)
+        post[np.ix_(est, np.arange(len(names)))] = 0.0
+        post[np.ix_(np.arange(len(names)), est)] = 0.0
+        post[np.ix_(est, est)] = self.solution.covariance[np.ix_(rows, rows)]
+        return prior, post
+
+    def predicted(self, q: np.ndarray | None = None, where: str | None = None) -> dict:
+        """Predicted RMS position error [mm] before and after calibration, from the covariances alone
+        (no truth, no validation data), over the configurations q (default: the tracker points of the
+        session, else `predict.default_workspace`): the `calibrate --json` "predicted".
+
+        Each figure is what a laser-tracker validation at those configurations would report as RMS:
+        the model's error (prior covariance before, posterior after) with the robot's repeatability
+        and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
+        alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
+        frame and TCP fitted; after_absolute_mm: neither."""
+        from .predict import default_workspace, noise_floor_mm, predict
+
+        nominal = self.session.nominal
+        if q is None and self.session.tracker is not None:
+            q, where = self.session.tracker.q, where or "the session's tracker points"
+        if q is None:
+            q, where = default_workspace(nominal), where or ("200 configurations spread over the robot's working "
+                                                            "volume in front of its base")
+        prior, post = self.robot_covariances()
+        floor = noise_floor_mm(nominal, q, _noise(self.session))
+        out = {}
+        for label, extra in (("", floor), ("model_only", 0.0)):
+            before = predict(nominal, prior, q, extra)
+            after = predict(self.model, post, q, extra)
+            doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
+                   "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),
+                   "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm)}
+            if label:
+                out[label] = doc
+            else:
+                out.update(doc)
+        out.update({"noise_floor_mm": _clean(floor), "workspace": where, "points": int(q.shape[0]),
+                    "prior": (self.prior or Prior()).describe()})
+        return out
 
     def nuisance(self) -> dict[str, dict]:
         """Estimated nuisance values (file units) per block, for the report and the model file."""
@@ -192,6 +335,8 @@ class Calibration:
             "params": self.params_mode,
             "parameters": self.robot_rows(),
             "unidentifiable": self.unidentifiable(),
+            "partly_identified": self.partly_identified_names(),
+            "directions_determined": self.directions_determined(),
             "reasons": {n: r for n, r in self.dropped()},
             "unidentifiable_directions": ([{"name": n, "reason": r} for n, r in self.selection.directions]
                                           if self.selection else []),
@@ -205,6 +350,7 @@ class Calibration:
             "nuisance": self.nuisance(),
             "correlation": self.correlation(),
             "notes": self.notes,
+            "prior": self.prior.as_dict() if self.prior is not None else None,
         }
         doc.update(self.extra)
         return doc
@@ -234,7 +380,8 @@ class Calibration:
             "iterations": int(self.solution.iterations),
             "residual_rms": _clean(self.residual_rms),
             "residual_unit": self.residual_unit,
-            "identified": self.free_names(),
+            "identified": self.identified_names(),
+            "partly_identified": self.partly_identified_names(),
             "unidentifiable": self.unidentifiable(),
             "std": {r["name"]: r["std"] for r in self.robot_rows() if r["std"] is not None},
             "std_units": "mm for a and d, degrees for alpha, theta and beta",
@@ -244,6 +391,10 @@ class Calibration:
         }
         if self.selection is not None:
             table["threshold"] = self.selection.threshold
+        if self.prior is not None:
+            table["prior"] = self.prior.as_dict()
+            table["prior_std"] = {r["name"]: r["prior_std"] for r in self.robot_rows()}
+            table["determined_by"] = {r["name"]: r["determined_by"] for r in self.robot_rows()}
         nuis = self.nuisance()
         if nuis:
             table["nuisance"] = nuis
@@ -271,12 +422,17 @@ def _today() -> str:
 
 def build_constraints(method: str, session: Session, *, tracker_frame: str = "estimate",
                       indexing_free: bool | None = None, laser_free: bool | None = None,
-                      plane_free: bool | None = None, radius_free: bool = False, drift: bool = False):
-    """Constraint list, the constraint families (for explanations) and block free overrides."""
+                      plane_free: bool | None = None, radius_free: bool = False, drift: bool = False,
+                      psd1_free: bool | None = None, table_free: bool | None = None,
+                      tool_mm=(0.0, 0.0, 0.0), tool_free: bool = True):
+    """Constraint list and the constraint families (for explanations).
+
+    ``tool_mm``, ``tool_free``: the tracker reflector's (nominal) offset in the flange frame [mm] and
+    whether it is estimated."""
     from .constraints.pec import PecAngles
-    from .constraints.point import PointCoincidence
     from .constraints.radius import RadiusDistances
     from .constraints.spots import BeamSpots
+    from .constraints.table import TableGeometry
     from .constraints.tracker import TrackerPositions
 
     if method in PSD_METHODS and (session.measurements is None or session.rig is None):
@@ -284,7 +440,10 @@ def build_constraints(method: str, session: Session, *, tracker_frame: str = "es
     s, rig, nominal = session.measurements, session.rig, session.nominal
     kinds: set[str] = set()
     if method in ("pec", "radius"):
-        spots = BeamSpots(s, rig, nominal, plane_mode="set", laser_free=bool(laser_free),
+        # spots on the plate plane of each placement (normal = the rig's table axis), fixed as the
+        # paper has no plane unknowns; the laser mounting free: where the beams are tilted and
+        # rolled the data see it, elsewhere the selection leaves it at its rig value
+        spots = BeamSpots(s, rig, nominal, plane_mode="placement", laser_free=True if laser_free is None else laser_free,
                           plane_free=bool(plane_free))
         c = (PecAngles(spots, rig, indexing_free=bool(indexing_free)) if method == "pec"
              else RadiusDistances(spots, rig, radius_free=radius_free))
@@ -293,24 +452,45 @@ def build_constraints(method: str, session: Session, *, tracker_frame: str = "es
         if session.tracker is None:
             raise InputError("--method tracker needs tracker points")
         kinds = {"position", "frame"} if tracker_frame == "estimate" else {"position"}
-        return [TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate")], kinds
+        if tool_free:
+            kinds.add("tool")
+        return [TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate",
+                                 tool_mm=tool_mm, tool_free=tool_free, noise=_noise(session))], kinds
     if method == "combined":
         spots = BeamSpots(s, rig, nominal, plane_mode="placement",
                           laser_free=True if laser_free is None else laser_free,
                           plane_free=True if plane_free is None else plane_free, drift=drift)
-        cons = [PecAngles(spots, rig, indexing_free=True if indexing_free is None else indexing_free),
-                RadiusDistances(spots, rig, radius_free=radius_free), PointCoincidence(spots)]
+        cons = [TableGeometry(spots, rig, nominal, indexing_free=True if indexing_free is None else indexing_free,
+                              radius_free=radius_free, psd1_free=True if psd1_free is None else psd1_free,
+                              table_free=True if table_free is None else table_free)]
         kinds = {"relative", "beam"}
         if session.tracker is not None:
-            cons.append(TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate"))
+            cons.append(TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate",
+                                         tool_mm=tool_mm, tool_free=tool_free, noise=_noise(session)))
             kinds = {"beam", "position", "frame"} if tracker_frame == "estimate" else {"beam", "position"}
+            if tool_free:
+                kinds.add("tool")
         return cons, kinds
     raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
 
 
+def _noise(session: Session):
+    """The noise the estimator assumes: the rig file's [noise], or its documented defaults."""
+    from .rig import RigNoise
+
+    return session.rig.noise if session.rig is not None else RigNoise()
+
+
 def calibrate(session: Session, method: str, *, params: str = "auto", loss: str = "linear",
-              threshold: float = DEFAULT_THRESHOLD, **options) -> Calibration:
-    """Identify the robot's parameters from a session with one method."""
+              threshold: float = DEFAULT_THRESHOLD, prior: str | None = "default",
+              workspace: tuple[np.ndarray, str] | None = None, **options) -> Calibration:
+    """Identify the robot's parameters from a session with one method.
+
+    ``prior``: "default" (the robot file's [prior] over perigon's defaults), "none" (hard selection:
+    parameters the data cannot determine are held at nominal) or "L,A" (sd of every length in mm and
+    every angle in deg); see `identify.resolve_prior`. ``workspace``: (joint vectors (N, n) [rad],
+    words) over which the accuracy is predicted (default: the session's tracker points, else a volume
+    in front of the robot)."""
     nominal = session.nominal
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -321,13 +501,19 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     if method == "distance":
         from .constraints.distance import calibrate_distance
 
-        return calibrate_distance(session, params=params, loss=loss, threshold=threshold, **options)
+        return calibrate_distance(session, params=params, loss=loss, threshold=threshold, prior=prior,
+                                  workspace=workspace, **options)
     constraints, kinds = build_constraints(method, session, **options)
     mode, listed = parse_params(params, nominal)
     candidates = listed if listed is not None else default_candidates(nominal)
     problem = Problem(nominal, constraints, candidates)
     selection = select_parameters(problem, threshold=threshold, forced=listed, kinds=kinds)
-    solution = solve(problem, selection.kept, loss=loss, f_scale=3.0)
+    prior_obj = resolve_prior(prior, nominal)
+    free = selection.kept.copy()
+    if prior_obj is not None:
+        # every candidate is estimated; the prior holds what the data do not see at nominal
+        free |= np.array([b == ROBOT and n in set(candidates) for b, n in zip(problem.block_of, problem.names)])
+    solution = solve(problem, free, loss=loss, f_scale=3.0, prior_sd=prior_vector(problem, prior_obj))
     model = _calibrated_model(nominal, problem, solution, method)
     raw = problem.raw_residuals(solution.x)
     if len(constraints) == 1:
@@ -339,13 +525,31 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
         rms, unit = solution.residual_rms_whitened, "sigma"
     cal = Calibration(method=method, session=session, model=model, problem=problem, selection=selection,
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=rms,
-                      residual_unit=unit)
-    return _finish(cal)
+                      residual_unit=unit, prior=prior_obj)
+    return _finish(cal, workspace)
 
 
-def _finish(cal: Calibration) -> Calibration:
+#: predicted after/before (with the TCP fitted) above which the session is said not to correct the robot
+LITTLE_GAIN = 0.7
+
+
+def _finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) -> Calibration:
+    """Add the predicted accuracy (and, where the session can hardly correct the robot, a note saying
+    so) and write the [calibration] table into the model."""
     from dataclasses import replace
 
+    if cal.problem is not None and "tracker_tool" in cal.problem.offsets:
+        o = cal.problem.offsets["tracker_tool"]
+        cal.extra["tracker_tool_mm"] = [_clean(v) for v in cal.solution.x[o:o + 3]]
+    if cal.problem is not None:
+        q, where = workspace if workspace is not None else (None, None)
+        pred = cal.predicted(q, where)
+        cal.extra["predicted"] = pred
+        b, a = pred["model_only"]["before_tool_mm"], pred["model_only"]["after_tool_mm"]
+        if b > 0 and a > LITTLE_GAIN * b:
+            cal.notes.append(f"this session can hardly correct the robot: the predicted model error after base and "
+                             f"TCP fit goes only from {b:.3f} to {a:.3f} mm; plan a session that sees more "
+                             "(`perigon plan`) before trusting this model")
     cal.model = replace(cal.model, calibration=cal.calibration_table())
     return cal
 

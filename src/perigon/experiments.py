@@ -1,10 +1,12 @@
 """The demo and the reproduction of the paper's experiments (section IV), as plain functions.
 
-`run_demo` simulates the default session (ER3B-C30, paper Table 1 errors, the default rig, 10 sets,
-50 tracker points), calibrates it with every method and validates each on the held-out tracker
-points. Errors are reported after a best-fit rigid registration ("registered"): relative methods
-cannot see the base frame, and this is the figure that compares methods fairly (absolute errors are
-kept beside them).
+`run_demo` simulates the default session (ER3B-C30, paper Table 1 errors, the default rig, the
+paper's plan of 10 sets, 50 tracker points), calibrates it with every method and validates each on
+the held-out tracker points; then ``combined-planned``: the same robot and rig acquired with the plan
+`perigon plan` makes for them (10 sets), calibrated with combined. Errors are reported after a
+best-fit rigid registration ("registered": relative methods cannot see the base frame) and after the
+base frame and the TCP are fitted ("tool": what a user with a taught tool gets, the figure to read);
+absolute errors are kept beside them.
 """
 from __future__ import annotations
 
@@ -15,14 +17,17 @@ from typing import Callable
 import numpy as np
 
 from .calibrate import Calibration, Session, calibrate
+from .floor import Floors, floors
 from .model import RobotModel, load_robot
 from .rig import Rig, default_rig
 from .sim.run import Simulation, simulate
 from .validate import Validation, stats, validate
 
 DEMO_METHODS = ("pec", "radius", "tracker", "combined")
+#: the extra row of the demo: combined on the planned session of the same number of sets
+PLANNED = "combined-planned"
 #: methods that use only the PSD rig (the tracker is for validation only)
-PSD_ONLY = {"pec", "radius", "combined", "pec-paper"}
+PSD_ONLY = {"pec", "radius", "combined", "pec-paper", PLANNED}
 
 
 @dataclass
@@ -30,24 +35,31 @@ class MethodResult:
     method: str
     calibration: Calibration
     validation: Validation
-    floor_mm: float | None = None       # mean registered error of the identifiable floor
+    floor_mm: float | None = None       # mean noise floor after base and TCP fit (the true robot)
 
     def row(self) -> dict:
         reg = self.validation.errors["registered"]
         absolute = self.validation.errors["absolute"]
+        tool = self.validation.errors["registered_tool"]
         before, after = stats(reg["nominal"]), stats(reg["calibrated"])
+        before_t, after_t = stats(tool["nominal"]), stats(tool["calibrated"])
         return {
             "method": self.method,
             "before": {"mean_mm": before.mean_mm, "max_mm": before.max_mm},
             "after": {"mean_mm": after.mean_mm, "max_mm": after.max_mm},
             "reduction_pct": 100.0 * (1.0 - after.mean_mm / before.mean_mm),
             "max_reduction_pct": 100.0 * (1.0 - after.max_mm / before.max_mm),
-            "parameters_identified": len(self.calibration.free_names()),
+            "parameters_identified": len(self.calibration.identified_names()),
             "unidentifiable": self.calibration.unidentifiable(),
             "converged": bool(self.calibration.solution.converged),
             "absolute": {"before": stats(absolute["nominal"]).as_dict(),
                          "after": stats(absolute["calibrated"]).as_dict()},
-            "floor_ratio": (after.mean_mm / self.floor_mm if self.floor_mm else None),
+            "floor_ratio": (after_t.mean_mm / self.floor_mm if self.floor_mm else None),
+            "before_tool_mm": before_t.mean_mm,
+            "after_tool_mm": after_t.mean_mm,
+            "tool_reduction_pct": 100.0 * (1.0 - after_t.mean_mm / before_t.mean_mm),
+            "registered_tool": {"before": before_t.as_dict(), "after": after_t.as_dict()},
+            "predicted": self.calibration.extra.get("predicted"),
         }
 
 
@@ -58,8 +70,9 @@ class DemoResult:
     results: dict[str, MethodResult]
     seed: int
     timings_s: dict[str, float] = field(default_factory=dict)
-    floor: Validation | None = None      # the identifiable floor of the PSD data (combined)
-    noise_floor_mm: float = 0.0
+    floors: Floors | None = None         # noise, beam and mounting floors of the paper-plan session
+    noise_floor_mm: float = 0.0          # mean registered error of the true robot
+    planned: Simulation | None = None    # the planned session of combined-planned
 
     def table(self) -> list[dict]:
         return [r.row() for r in self.results.values()]
@@ -68,20 +81,27 @@ class DemoResult:
         doc = {"robot": self.simulation.nominal.name, "seed": self.seed, "errors": self.simulation.errors,
                "sets": int(self.simulation.measurements.set_ids().size),
                "tracker_points": len(self.simulation.tracker),
-               "frame": "registered (best-fit rigid registration; absolute figures under 'absolute')",
+               "frame": "registered (best-fit rigid registration; absolute figures under 'absolute'; after base and "
+                        "TCP fit under 'before_tool_mm', 'after_tool_mm' and 'registered_tool')",
                "methods": {r["method"]: {k: v for k, v in r.items() if k != "method"} for r in self.table()},
                "noise_floor_mm": self.noise_floor_mm}
-        if self.floor is not None:
-            f = stats(self.floor.errors["registered"]["calibrated"])
-            doc["floor"] = {"mean_mm": f.mean_mm, "max_mm": f.max_mm,
-                            "what": "truth projected onto what the PSD data can identify (combined), nominal "
-                                    "elsewhere: the best any estimator could do with this plan"}
+        if self.floors is not None:
+            noise = self.floors.values["noise"]["registered"]
+            doc["floor"] = {"mean_mm": noise["mean_mm"], "max_mm": noise["max_mm"],
+                            "what": "the noise floor: the true robot, registered (tracker noise and the robot's "
+                                    "repeatability); every floor under 'floors'"}
+            doc["floors"] = self.floors.as_dict()
+        if self.planned is not None:
+            doc["planned"] = {"plan": self.planned.plan.name, "sets": int(self.planned.measurements.set_ids().size),
+                              "placements": len(self.planned.world.placements)}
         return doc
 
 
 def run_demo(*, seed: int = 0, methods=DEMO_METHODS, robot: RobotModel | None = None, rig: Rig | None = None,
-             sets: int = 10, tracker_points: int = 50, progress: Callable[[str], None] | None = None) -> DemoResult:
-    """Simulate the default session and calibrate/validate it with each method."""
+             sets: int = 10, tracker_points: int = 50, progress: Callable[[str], None] | None = None,
+             planned: bool = True) -> DemoResult:
+    """Simulate the default session and calibrate/validate it with each method; with ``planned``,
+    also combined on the planned session (row ``combined-planned``)."""
     import time
 
     nominal = robot or load_robot("er3b-c30")
@@ -95,20 +115,36 @@ def run_demo(*, seed: int = 0, methods=DEMO_METHODS, robot: RobotModel | None = 
     session = Session(nominal=nominal, nominal_id="er3b-c30", rig=rig, measurements=sim.measurements,
                       tracker=sim.tracker_calibration)
     psd_session = Session(nominal=nominal, nominal_id="er3b-c30", rig=rig, measurements=sim.measurements)
-    from .floor import floor_validation
-
-    floor = floor_validation(psd_session, sim, "combined")
-    floor_mm = float(np.mean(floor.errors["registered"]["calibrated"]))
+    the_floors = floors(sim)
+    floor_mm = the_floors.mean("noise")
+    work = (sim.tracker.q, "the validation points")
     results = {}
     for m in methods:
         say(f"calibrating with {m}")
         t0 = time.perf_counter()
-        cal = calibrate(psd_session if m in PSD_ONLY else session, m)
+        cal = calibrate(psd_session if m in PSD_ONLY else session, m, workspace=work)
         timings[m] = time.perf_counter() - t0
-        results[m] = MethodResult(m, cal, validate(nominal, cal.model, sim.tracker),
-                                  floor_mm=floor_mm if m in PSD_ONLY else None)
-    return DemoResult(simulation=sim, rig=rig, results=results, seed=seed, timings_s=timings, floor=floor,
-                      noise_floor_mm=noise_floor(sim))
+        results[m] = MethodResult(m, cal, validate(nominal, cal.model, sim.tracker,
+                                                   calibrated_tool_mm=cal.extra.get("tracker_tool_mm")),
+                                  floor_mm=floor_mm)
+    planned_sim = None
+    if planned:
+        from .planning import shipped_plan
+
+        say("simulating the planned session (the plan perigon plan makes for this robot and rig)")
+        t0 = time.perf_counter()
+        plan = shipped_plan(nominal, rig, sets)
+        planned_sim = simulate(nominal, rig, errors="paper-table1", seed=seed, tracker_points=tracker_points,
+                               plan=plan)
+        ses = Session(nominal=nominal, nominal_id="er3b-c30", rig=planned_sim.world.rig,
+                      measurements=planned_sim.measurements)
+        say("calibrating with combined on the planned session")
+        cal = calibrate(ses, "combined", workspace=(planned_sim.tracker.q, "the validation points"))
+        timings[PLANNED] = time.perf_counter() - t0
+        results[PLANNED] = MethodResult(PLANNED, cal, validate(nominal, cal.model, planned_sim.tracker),
+                                        floor_mm=floors(planned_sim).mean("noise"))
+    return DemoResult(simulation=sim, rig=rig, results=results, seed=seed, timings_s=timings, floors=the_floors,
+                      noise_floor_mm=noise_floor(sim), planned=planned_sim)
 
 
 def preset_errors(sim: Simulation) -> dict[str, float]:
@@ -119,18 +155,20 @@ def preset_errors(sim: Simulation) -> dict[str, float]:
 
 
 def demo_rows_text(result: DemoResult) -> tuple[list[str], list[list]]:
-    headers = ["method", "before mean (mm)", "before max (mm)", "after mean (mm)", "after max (mm)",
-               "reduction (%)", "parameters identified", "x floor"]
+    """The demo's table: mean errors [mm] before and after, after base and TCP fit (the figure to
+    read) and after the base fit only."""
+    headers = ["method", "before (mm)", "after (mm)", "reduction (%)", "before, base fit (mm)",
+               "after, base fit (mm)", "parameters identified", "x noise floor"]
     rows = []
     for r in result.table():
-        rows.append([r["method"], r["before"]["mean_mm"], r["before"]["max_mm"], r["after"]["mean_mm"],
-                     r["after"]["max_mm"], f"{r['reduction_pct']:.1f}", r["parameters_identified"],
+        rows.append([r["method"], r["before_tool_mm"], r["after_tool_mm"], f"{r['tool_reduction_pct']:.1f}",
+                     r["before"]["mean_mm"], r["after"]["mean_mm"], r["parameters_identified"],
                      "-" if r["floor_ratio"] is None else f"{r['floor_ratio']:.2f}"])
-    if result.floor is not None:
-        f = stats(result.floor.errors["registered"]["calibrated"])
-        b = stats(result.floor.errors["registered"]["nominal"])
-        rows.append(["floor (PSD data)", b.mean_mm, b.max_mm, f.mean_mm, f.max_mm,
-                     f"{100 * (1 - f.mean_mm / b.mean_mm):.1f}", "-", "1.00"])
+    if result.floors is not None:
+        for name in ("noise", "beam", "mounting"):
+            f = result.floors.values[name]
+            rows.append([f"floor: {name}", "-", f["registered_tool"]["mean_mm"], "-", "-", f["registered"]["mean_mm"],
+                         "-", f"{f['registered_tool']['mean_mm'] / result.floors.mean('noise'):.2f}"])
     return headers, rows
 
 
@@ -171,7 +209,7 @@ class Reproduction:
                      "a4", "alpha4", "d4", "theta4", "a5", "alpha5", "d5", "theta5", "a6", "alpha6", "d6", "theta6"):
             r = rows.get(name)
             paper = PAPER_TABLE1_IDENTIFIED.get(name)
-            ours = r["delta"] if r and r["status"] == "identified" else None
+            ours = r["delta"] if r and r["status"] != "unidentifiable" else None
             out.append({"name": name, "unit": "mm" if name[0] in "ad" and not name.startswith("alpha") else "deg",
                         "preset": preset[name], "paper_identified": paper,
                         "paper_deviation": None if paper is None else paper - preset[name],

@@ -1,70 +1,67 @@
-"""The identifiable floor of a simulated session: the best any estimator could do with that plan.
+"""Floors of a simulated session, computed from the truth: what is left when parts of the truth are
+known, in the frames a user validates in. Each is a model one could have, not a bound on estimators.
 
-Take the stacked, whitened identification Jacobian of a method at the nominal parameters, its
-columns scaled by a typical error (as `identify.select_parameters` does), and remove from the robot
-columns whatever the free nuisance unknowns (laser mounting, table indexing errors, PSD planes) can
-mimic: an estimator cannot tell those apart. The right singular vectors of what is left, with
-singular value above the identifiability threshold, span the robot errors the data determine.
-The floor model is the nominal model plus the true robot error projected onto that subspace, and
-nothing of the rest: the error it still shows at the validation points is what no estimator could
-remove with those measurements (for a beam: d6, theta6 and, with the laser mounting free, the last
-link's a6 and alpha6, which move the beam exactly as the laser's offset and tilt do; for relative
-constraints theta1 and d1, which the registration absorbs).
+* **noise floor**: the true robot itself. What the tracker's noise and the robot's repeatability
+  leave at the validation points; no model can do better (except by chance).
+* **beam floor**: the true robot with theta1, d1, d6 and theta6 at nominal: what no beam constraint
+  can see (theta1, d1 move the whole arm; a beam is a line, blind to a move along it and a turn
+  about it). After the base frame fit theta1 and d1 cost nothing; after the base *and TCP* fit d6
+  and theta6 cost nothing either, so the beam floor after base and TCP fit is the noise floor.
+* **mounting floor**: also a6 and alpha6 at nominal: what a beam cannot tell from the laser's own
+  mounting offset and tilt. After the base and TCP fit this too is the noise floor.
+
+So an estimator on PSD data can, in principle, reach the noise floor after base and TCP fit; the
+gap between a method's figure and these floors is what its plan and its estimator leave.
 """
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
-from .calibrate import Session, build_constraints
-from .constraints.base import ROBOT
-from .identify import DEFAULT_THRESHOLD, Problem, default_candidates
 from .model import RobotModel
 from .sim.run import Simulation
-from .validate import Validation, validate
+from .validate import stats, validate
+
+#: parameters of the last link (for an n-joint robot, j = n) and the base held at nominal, per floor
+FLOOR_PARAMETERS = {"noise": (), "beam": ("theta1", "d1", "d{n}", "theta{n}"),
+                    "mounting": ("theta1", "d1", "d{n}", "theta{n}", "a{n}", "alpha{n}")}
+FLOOR_WORDS = {"noise": "the true robot (tracker noise and repeatability only)",
+               "beam": "the truth with theta1, d1, d6, theta6 at nominal (what no beam can see)",
+               "mounting": "the truth with theta1, d1, d6, theta6, a6, alpha6 at nominal (also what a beam "
+                           "cannot tell from the laser's mounting)"}
 
 
-def true_values(problem: Problem, sim: Simulation) -> np.ndarray:
-    """The truth in the problem's parameter vector (robot, laser, indexing where known; else start)."""
-    x = problem.x0.copy()
-    w = sim.world
-    x[problem.offsets[ROBOT]:problem.offsets[ROBOT] + 5 * sim.nominal.n_joints] = w.robot.vector()
-    if "laser" in problem.offsets:
-        o = problem.offsets["laser"]
-        x[o:o + 2] = w.laser_offset_mm
-        x[o + 2:o + 4] = w.laser_tilt
-        if problem.blocks[[b.name for b in problem.blocks].index("laser")].size > 4:
-            x[o + 4:o + 6] = w.laser_tilt_rate * 3600.0
-    if "indexing" in problem.offsets:
-        o = problem.offsets["indexing"]
-        x[o:o + 3] = w.indexing_error[:3]
-    return x
+def floor_robot(nominal: RobotModel, true: RobotModel, which: str) -> RobotModel:
+    """The true robot with the parameters of floor ``which`` set back to their nominal values."""
+    n = nominal.n_joints
+    names = [p.format(n=n) for p in FLOOR_PARAMETERS[which]]
+    vec = true.vector()
+    nom = nominal.vector()
+    for name in names:
+        k = nominal.param_index(name)
+        vec[k] = nom[k]
+    return nominal.with_vector(vec, name=f"{nominal.name} {which} floor")
 
 
-def floor_model(session: Session, sim: Simulation, method: str = "combined", *,
-                threshold: float = DEFAULT_THRESHOLD, **options) -> tuple[RobotModel, int]:
-    """(floor model, dimension of the identifiable subspace) for ``method`` on this session."""
-    constraints, _ = build_constraints(method, session, **options)
-    problem = Problem(session.nominal, constraints, default_candidates(session.nominal))
-    _, jac = problem.evaluate(problem.x0)
-    js = jac * problem.typical
-    is_robot = np.array([b == ROBOT for b in problem.block_of])
-    rob = np.flatnonzero(problem.free0 & is_robot)
-    nuis = np.flatnonzero(problem.free0 & ~is_robot)
-    jr = js[:, rob]
-    if nuis.size:
-        q, _ = np.linalg.qr(js[:, nuis])
-        jr = jr - q @ (q.T @ jr)                  # what the nuisance unknowns cannot mimic
-    _, sv, vt = np.linalg.svd(jr, full_matrices=False)
-    k = int(np.sum(sv > threshold))
-    delta = (true_values(problem, sim) - problem.x0)[rob] / problem.typical[rob]
-    proj = vt[:k].T @ (vt[:k] @ delta)
-    x = problem.x0.copy()
-    x[rob] += proj * problem.typical[rob]
-    robot = problem.values(x)[ROBOT]
-    model = session.nominal.with_vector(robot, name=f"{session.nominal.name} identifiable floor ({method})")
-    return model, k
+@dataclass(frozen=True)
+class Floors:
+    """Mean and max errors [mm] of each floor model, registered and after base and TCP fit."""
+
+    values: dict[str, dict[str, dict[str, float]]]    # floor -> frame -> {mean_mm, max_mm}
+
+    def as_dict(self) -> dict:
+        return {name: {**frames, "what": FLOOR_WORDS[name]} for name, frames in self.values.items()}
+
+    def mean(self, which: str, frame: str = "registered_tool") -> float:
+        return self.values[which][frame]["mean_mm"]
 
 
-def floor_validation(session: Session, sim: Simulation, method: str = "combined", **options) -> Validation:
-    model, _ = floor_model(session, sim, method, **options)
-    return validate(sim.nominal, model, sim.tracker)
+def floors(sim: Simulation) -> Floors:
+    """The three floors of a simulated session at its validation points."""
+    out = {}
+    tool = sim.world.tracker_tool_mm
+    for which in FLOOR_PARAMETERS:
+        model = floor_robot(sim.nominal, sim.world.robot, which)
+        v = validate(sim.nominal, model, sim.tracker, tool_mm=tool)
+        out[which] = {frame: {k: val for k, val in stats(v.errors[frame]["calibrated"]).as_dict().items()
+                              if k != "rms_mm"} for frame in ("registered", "registered_tool")}
+    return Floors(out)

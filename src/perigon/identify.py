@@ -34,9 +34,103 @@ DEFAULT_THRESHOLD = 1.0
 NO_EFFECT_SIGMA = 0.01
 TYPICAL_LENGTH_MM = 0.1
 TYPICAL_ANGLE_RAD = math.radians(0.01)
+#: solves at most, re-weighing the prior by the data's scatter (see `solve`)
+NOISE_RESCALE_PASSES = 6
 #: the parameter set of paper eq. (12)
 PAPER_PARAMS = (["a1", "a2", "a3", "a4", "a5", "a6", "alpha1", "alpha2", "alpha3", "theta1", "theta2", "theta3",
                  "d1", "d3", "d4", "d5", "d6"])
+
+
+#: perigon's default prior on every kinematic parameter's deviation from its nominal value (one
+#: standard deviation): about what the DH parameters of a serial industrial arm are off by when it
+#: leaves the factory (calibration studies of 6-axis arms identify length errors of a few tenths of a
+#: millimetre and angle errors of a few hundredths of a degree). Checked on two kinds of truth: the
+#: random robots of the benchmarks (uniform +-0.3 mm, +-0.05 deg: sd 0.17 mm, 0.029 deg) and the
+#: paper's Table 1 (up to 0.6 mm, 0.07 deg); a robot file's [prior] or --prior sets other values
+DEFAULT_PRIOR_LENGTH_MM = 0.2
+DEFAULT_PRIOR_ANGLE_DEG = 0.03
+#: posterior/prior standard deviation at or above which the prior, not the data, determines a parameter
+PRIOR_DETERMINED = 0.9
+#: ... and at or below which the data alone determine it (between: data and prior together)
+DATA_DETERMINED = 0.5
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Zero-mean Gaussian prior on each robot parameter's deviation from nominal (file units).
+
+    length_mm: sd of every a and d [mm]; angle_deg: sd of every alpha, theta, beta [deg];
+    per_parameter: overrides by name (mm for a/d, deg for angles); source: where it came from."""
+
+    length_mm: float = DEFAULT_PRIOR_LENGTH_MM
+    angle_deg: float = DEFAULT_PRIOR_ANGLE_DEG
+    per_parameter: tuple[tuple[str, float], ...] = ()
+    source: str = "perigon's defaults"
+
+    def sd(self, nominal: RobotModel) -> np.ndarray:
+        """(5n,) standard deviations in vector order, natural units (mm, rad)."""
+        over = dict(self.per_parameter)
+        out = []
+        for name in nominal.param_names():
+            length = RobotModel.is_length(name)
+            v = over.get(name, self.length_mm if length else self.angle_deg)
+            out.append(v if length else math.radians(v))
+        return np.array(out)
+
+    def describe(self) -> str:
+        text = f"{self.length_mm:g} mm for lengths, {self.angle_deg:g} deg for angles"
+        if self.per_parameter:
+            text += "; " + ", ".join(f"{n} {v:g}" for n, v in self.per_parameter)
+        return f"{text} ({self.source})"
+
+    def as_dict(self) -> dict:
+        return {"length_mm": self.length_mm, "angle_deg": self.angle_deg, **dict(self.per_parameter),
+                "source": self.source}
+
+
+def resolve_prior(spec: str | None, nominal: RobotModel) -> Prior | None:
+    """The prior for a calibration: ``None``/``"default"`` -> the robot file's [prior] over perigon's
+    defaults; ``"none"`` -> no prior (hard parameter selection); ``"L,A"`` -> every length L mm and
+    every angle A deg (per-parameter entries of the robot file kept)."""
+    file_prior = dict(nominal.prior)
+    per = tuple(sorted((k, v) for k, v in file_prior.items() if k not in ("length_mm", "angle_deg")))
+    if spec is None or spec == "default":
+        if file_prior:
+            return Prior(file_prior.get("length_mm", DEFAULT_PRIOR_LENGTH_MM),
+                         file_prior.get("angle_deg", DEFAULT_PRIOR_ANGLE_DEG), per,
+                         f"the robot file's [prior] over perigon's defaults")
+        return Prior()
+    if spec == "none":
+        return None
+    parts = [p.strip() for p in str(spec).split(",")]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise InputError(f"--prior: give none, default, or LENGTH_MM,ANGLE_DEG (two positive numbers, e.g. "
+                         f"0.2,0.03), got {spec!r}")
+    return Prior(vals[0], vals[1], per, "--prior")
+
+
+def prior_vector(problem: "Problem", prior: Prior | None) -> np.ndarray | None:
+    """(n,) prior sd of every problem column (inf for nuisance columns), or None without a prior."""
+    if prior is None:
+        return None
+    out = np.full(problem.n, np.inf)
+    o = problem.offsets[ROBOT]
+    out[o:o + 5 * problem.nominal.n_joints] = prior.sd(problem.nominal)
+    return out
+
+
+def determined_by(posterior_sd: float, prior_sd: float) -> str:
+    """"data", "data and prior" or "prior", from the ratio of posterior to prior sd."""
+    if not math.isfinite(prior_sd):
+        return "data"
+    ratio = posterior_sd / prior_sd if math.isfinite(posterior_sd) else 1.0
+    if ratio >= PRIOR_DETERMINED:
+        return "prior"
+    return "data" if ratio <= DATA_DETERMINED else "data and prior"
 
 
 def robot_block(nominal: RobotModel, free_names: Sequence[str]) -> Block:
@@ -106,28 +200,35 @@ class Problem:
     def values(self, x: np.ndarray) -> dict[str, np.ndarray]:
         return {b.name: x[self.offsets[b.name]:self.offsets[b.name] + b.size] for b in self.blocks}
 
-    def evaluate(self, x: np.ndarray, jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-        """Whitened residuals (m,) and Jacobian (m, n) w.r.t. every element of every block."""
+    def evaluate(self, x: np.ndarray, jacobian: bool = True,
+                 whiten: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Whitened residuals (m,) and Jacobian (m, n) w.r.t. every element of every block.
+
+        A constraint whose rows are correlated in small groups (a pose's two in-plane components)
+        whitens them itself through its ``whiten`` method; the others are divided by ``sigma()``.
+        ``whiten=False``: each constraint's raw rows, in its own unit."""
         vals = self.values(x)
         state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian)
         r = np.empty(self.m)
         jac = np.zeros((self.m, self.n)) if jacobian else None
         for c, rows in zip(self.constraints, self.row_slices):
             rc, jc = c.evaluate(state)
-            r[rows] = rc
+            own = whiten and hasattr(c, "whiten")
+            r[rows] = c.whiten(rc) if own else rc
             if jacobian:
                 for bname, block_jac in jc.items():
                     o = self.offsets[bname]
-                    jac[rows, o:o + block_jac.shape[1]] = block_jac
-        r /= self.sigma
-        if jacobian:
-            jac /= self.sigma[:, None]
+                    jac[rows, o:o + block_jac.shape[1]] = c.whiten(block_jac) if own else block_jac
+        if whiten:
+            r /= self.sigma
+            if jacobian:
+                jac /= self.sigma[:, None]
         return r, jac
 
     def raw_residuals(self, x: np.ndarray) -> list[np.ndarray]:
         """Unwhitened residuals per constraint, in each constraint's unit."""
-        r, _ = self.evaluate(x, jacobian=False)
-        return [r[s] * self.sigma[s] for s in self.row_slices]
+        r, _ = self.evaluate(x, jacobian=False, whiten=False)
+        return [r[s] for s in self.row_slices]
 
 
 # ---------------------------------------------------------------------- identifiability
@@ -141,6 +242,8 @@ class Selection:
     directions: list[tuple[str, str]]  # unidentifiable combinations (e.g. uniform scale), reasons
     threshold: float
     singular_values: np.ndarray      # of the scaled Jacobian over the candidate columns
+    #: robot parameter -> why the data cannot determine it (the cause alone, without what is done about it)
+    causes: dict[str, str] = field(default_factory=dict)
 
 
 def _pivoted(j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -202,18 +305,22 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
             kept[k] = True
     kept_rob = [k for k in rob if kept[k]]
     absorbing = np.flatnonzero(kept & ~is_robot)
+    causes: dict[str, str] = {}
     for k in rob:
         if kept[k]:
             continue
-        reason = _reason(problem, js, resid, k, kept_rob, pivots, threshold, kinds, absorbing)
+        cause = _reason(problem, js, resid, k, kept_rob, pivots, threshold, kinds, absorbing)
+        causes[problem.names[k]] = cause
         if problem.names[k] in forced_set:
             reason = ("you listed it, but it is NOT identifiable from these data, so it is held at "
-                      f"nominal: {reason}")
+                      f"nominal: {cause}")
+        else:
+            reason = f"{cause}; held at nominal"
         dropped.append((problem.names[k], reason))
     directions = _null_directions(problem, resid, threshold, kinds)
     sv = np.linalg.svd(js[:, free], compute_uv=False) if free.any() else np.zeros(0)
     return Selection(kept=kept, pivots=pivots, dropped=dropped,
-                     directions=directions, threshold=threshold, singular_values=sv)
+                     directions=directions, threshold=threshold, singular_values=sv, causes=causes)
 
 
 def _nuisance_reason(name: str, pivot: float, threshold: float) -> str:
@@ -231,6 +338,9 @@ _STRUCTURAL = {
 
 def _structural(name: str, n: int, kinds: set[str]) -> tuple[str, str] | None:
     """The physical reason a parameter is invisible to a kind of measurement, where one is known."""
+    if name in (f"a{n}", f"alpha{n}", f"d{n}", f"theta{n}", f"beta{n}") and "tool" in kinds:
+        return ("changes the flange frame by a constant transform, as a different tool would",
+                "the estimated reflector offset absorbs it (the TCP teach-in does the same for a tool)")
     if name == f"d{n}" and "beam" in kinds:
         return ("moves the flange along the laser beam",
                 f"a beam (a line) cannot see it, so any d{n} error stays in every flange position")
@@ -280,7 +390,7 @@ def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, kinds, 
             blocks = sorted({problem.block_of[absorbing[i]] for i in np.flatnonzero(contrib > 1e-3 * total)})
         what = ", ".join(blocks) if blocks else "nuisance unknowns"
         return (f"its effect is reproduced by the estimated {what}; it cannot be separated from "
-                f"{'it' if len(blocks) == 1 else 'them'} and is held at nominal")
+                f"{'it' if len(blocks) == 1 else 'them'}")
     # dependent on kept parameters: which ones mimic it?
     if kept_rob:
         coef, *_ = np.linalg.lstsq(resid[:, kept_rob], resid[:, k], rcond=None)
@@ -296,7 +406,7 @@ def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, kinds, 
                     f"it cannot be told apart from {like}")
         return f"its effect is (almost exactly) a combination of {like} in this data set; it cannot be separated"
     return (f"weakly determined: a typical error of it leaves only {unique:.2g} noise sigma of signal that "
-            f"{like} cannot produce (threshold {threshold:g}); held at nominal")
+            f"{like} cannot produce (threshold {threshold:g})")
 
 
 def _parallel_pair(nominal: RobotModel, name: str) -> str | None:
@@ -367,8 +477,8 @@ def parse_params(spec: str, nominal: RobotModel) -> tuple[str, list[str] | None]
 class Solution:
     x: np.ndarray
     free: np.ndarray
-    std: np.ndarray           # (n,) NaN where not free
-    covariance: np.ndarray    # (p, p) over free columns, natural units
+    std: np.ndarray           # (n,) NaN where not free; the posterior one where a prior is used
+    covariance: np.ndarray    # (p, p) over free columns, natural units (posterior where a prior is used)
     correlation: np.ndarray
     iterations: int
     n_evaluations: int
@@ -378,39 +488,68 @@ class Solution:
     residual_rms_whitened: float
     sigma_hat: float          # estimated scale of the whitened residual (1 = as the noise model says)
     cost: float
+    #: (n,) prior standard deviation of every column (natural units), inf where there is none
+    prior_sd: np.ndarray | None = None
 
 
 @blas.one_thread                      # small problems: a second BLAS thread only adds jitter
 def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, loss: str = "linear",
-          f_scale: float = 1.0, max_nfev: int = 200) -> Solution:
-    """Least squares over the ``free`` columns, from ``x0`` (default: the problem's start)."""
+          f_scale: float = 1.0, max_nfev: int = 200, prior_sd: np.ndarray | None = None) -> Solution:
+    """Least squares over the ``free`` columns, from ``x0`` (default: the problem's start).
+
+    ``prior_sd`` (n,): standard deviation of a zero-mean Gaussian prior on each column's deviation
+    from the problem's nominal start ``problem.x0`` (natural units; inf or None: no prior). Each
+    free column with a finite prior adds the row (x_k - x0_k) / sd_k to the whitened residuals, so
+    the solution is the posterior mode (maximum a posteriori), and the covariance is the posterior
+    one, (J^T J / sigma_hat^2 + diag(1 / sd^2))^-1, with sigma_hat^2 the data residual's scale over
+    its effective degrees of freedom."""
     from scipy.optimize import least_squares
 
     x_start = problem.x0.copy() if x0 is None else x0.copy()
     idx = np.flatnonzero(free)
-    s = problem.typical[idx]
+    psd = np.full(idx.size, np.inf) if prior_sd is None else np.asarray(prior_sd, dtype=float)[idx]
+    has_prior = np.isfinite(psd)
+    pri = np.flatnonzero(has_prior)
+    s = np.where(has_prior, psd, problem.typical[idx])
+    # prior rows in scaled variables z (x = x_start + z s): (x_start - x0 + z s) / sd
+    prior_offset = (x_start[idx] - problem.x0[idx])[pri] / psd[pri]
+    prior_gain = s[pri] / psd[pri]
     cache: dict = {}
+    weight = [1.0]          # the prior rows' weight: sigma_hat where the data scatter more than declared
 
     def full(z: np.ndarray) -> np.ndarray:
         x = x_start.copy()
         x[idx] = x_start[idx] + z * s
         return x
 
+    def with_prior(r: np.ndarray, z: np.ndarray) -> np.ndarray:
+        r = robust_residuals(r, loss, f_scale)[0]
+        if not pri.size:
+            return r
+        return np.concatenate((r, weight[0] * (prior_offset + prior_gain * z[pri])))
+
     def fun(z):
         # residuals only: the solver tries points it may reject; the Jacobian is asked for at
         # accepted points, where `jac` computes both at once
         key = z.tobytes()
         if cache.get("key") == key:
-            return cache["r"]
+            return with_prior(cache["r"], z)
         r, _ = problem.evaluate(full(z), jacobian=False)
-        return r
+        return with_prior(r, z)
 
     def jac(z):
         key = z.tobytes()
         if cache.get("key") != key or cache.get("j") is None:
             r, j = problem.evaluate(full(z), jacobian=True)
             cache.update(key=key, r=r, j=j)
-        return cache["j"][:, idx] * s[None, :]
+        j = cache["j"][:, idx] * s[None, :]
+        if loss != "linear":
+            j = j * robust_residuals(cache["r"], loss, f_scale)[1][:, None]
+        if pri.size:
+            jp = np.zeros((pri.size, idx.size))
+            jp[np.arange(pri.size), pri] = weight[0] * prior_gain
+            j = np.vstack((j, jp))
+        return j
 
     n_iter = 0
     if idx.size == 0:
@@ -418,32 +557,105 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         z = np.zeros(0)
         status, message, nfev, cost = 1, "no free parameters", 1, 0.5 * float(r @ r)
     else:
-        method = "lm" if loss == "linear" and problem.m >= idx.size else "trf"
-        kwargs = {} if method == "lm" else {"loss": loss, "f_scale": f_scale}
-        res = least_squares(fun, np.zeros(idx.size), jac=jac, method=method, xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                            max_nfev=max_nfev, x_scale=1.0, **kwargs)
-        z, status, message, nfev = res.x, int(res.status), str(res.message), int(res.nfev)
-        n_iter = int(res.njev) if res.njev is not None else nfev
-        r = res.fun
-        cost = float(res.cost)
+        # a robust loss acts on the data rows only (never on the prior's): `robust_residuals`
+        method = "lm" if problem.m + pri.size >= idx.size else "trf"
+        kwargs = {}
+        z = np.zeros(idx.size)
+        nfev = 0
+        for _ in range(NOISE_RESCALE_PASSES if pri.size else 1):
+            res = least_squares(fun, z, jac=jac, method=method, xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                                max_nfev=max_nfev, x_scale=1.0, **kwargs)
+            z, status, message = res.x, int(res.status), str(res.message)
+            nfev += int(res.nfev)
+            n_iter += int(res.njev) if res.njev is not None else int(res.nfev)
+            cost = float(res.cost)
+            if not pri.size:
+                break
+            # empirical Bayes: where the data scatter more than the noise model says (sigma_hat > 1),
+            # weigh them by the scatter they show, i.e. the prior by sigma_hat, and solve again
+            r_now, j_now = problem.evaluate(full(z), jacobian=True)
+            rr, dr = robust_residuals(r_now, loss, f_scale)
+            precision = np.zeros(idx.size)
+            precision[pri] = 1.0 / psd[pri] ** 2
+            _, sigma2 = _covariance(j_now[:, idx] * dr[:, None], precision, rr, problem.m)
+            new = max(1.0, math.sqrt(sigma2))
+            if abs(new - weight[0]) <= 0.01 * weight[0]:
+                break
+            weight[0] = new
     x = full(z)
     r, jfull = problem.evaluate(x, jacobian=True)
     jf = jfull[:, idx]
-    dof = max(problem.m - idx.size, 1)
-    sigma2 = float(r @ r) / dof
+    precision = np.zeros(idx.size)
+    precision[pri] = 1.0 / psd[pri] ** 2
     std = np.full(problem.n, np.nan)
     cov = np.zeros((idx.size, idx.size))
     corr = np.zeros((idx.size, idx.size))
+    sigma2 = float(r @ r) / max(problem.m - idx.size, 1)
     if idx.size:
-        u, sv, vt = np.linalg.svd(jf, full_matrices=False)
-        tiny = sv < sv.max() * 1e-12 if sv.size else np.zeros(0, bool)
-        inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, sv) ** 2)
-        cov = (vt.T * inv) @ vt * sigma2
+        cov, sigma2 = _covariance(jf, precision, r, problem.m)
         d = np.sqrt(np.maximum(np.diag(cov), 0.0))
         std[idx] = d
         with np.errstate(invalid="ignore", divide="ignore"):
             corr = cov / np.outer(d, d)
     converged = status > 0 and bool(np.all(np.isfinite(x)))
+    full_prior = np.full(problem.n, np.inf)
+    full_prior[idx] = psd
     return Solution(x=x, free=free.copy(), std=std, covariance=cov, correlation=corr, iterations=n_iter,
                     n_evaluations=nfev, converged=converged, status=status, message=message,
-                    residual_rms_whitened=float(np.sqrt(np.mean(r ** 2))), sigma_hat=math.sqrt(sigma2), cost=cost)
+                    residual_rms_whitened=float(np.sqrt(np.mean(r ** 2))), sigma_hat=math.sqrt(sigma2), cost=cost,
+                    prior_sd=full_prior)
+
+
+LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+
+
+def robust_residuals(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals whose squares are a robust cost, and their derivative with respect to r.
+
+    For loss rho (SciPy's definitions, z = (r / f_scale)^2: soft_l1 2(sqrt(1 + z) - 1), huber z or
+    2 sqrt(z) - 1 beyond 1, cauchy ln(1 + z)) the row r becomes sign(r) f_scale sqrt(rho(z)), whose
+    square is the robust cost f_scale^2 rho(z). Applying this to the data rows only, instead of
+    handing the loss to the solver, keeps the prior's rows Gaussian: a robust loss must down-weight
+    outlying measurements, never the prior."""
+    if loss == "linear":
+        return r, np.ones_like(r)
+    z = (r / f_scale) ** 2
+    if loss == "soft_l1":
+        rho, drho = 2.0 * (np.sqrt(1.0 + z) - 1.0), 1.0 / np.sqrt(1.0 + z)
+    elif loss == "huber":
+        big = z > 1.0
+        rho = np.where(big, 2.0 * np.sqrt(np.maximum(z, 1.0)) - 1.0, z)
+        drho = np.where(big, 1.0 / np.sqrt(np.maximum(z, 1.0)), 1.0)
+    elif loss == "cauchy":
+        rho, drho = np.log1p(z), 1.0 / (1.0 + z)
+    else:
+        raise ValueError(f"unknown loss {loss!r}; choose one of {', '.join(LOSSES)}")
+    root = np.sqrt(rho)
+    out = np.sign(r) * f_scale * root
+    with np.errstate(invalid="ignore", divide="ignore"):
+        deriv = np.where(root > 1e-8, drho * np.abs(r) / (f_scale * root), 1.0)
+    return out, deriv
+
+
+def _covariance(jf: np.ndarray, precision: np.ndarray, r: np.ndarray, m: int) -> tuple[np.ndarray, float]:
+    """(Posterior) covariance of the free columns and the data residual's scale sigma_hat^2.
+
+    jf: whitened data Jacobian (m, p) in natural units; precision: (p,) prior precision 1/sd^2 (0
+    where there is no prior); r: whitened data residuals. sigma_hat^2 = |r|^2 / (m - p_eff), with
+    p_eff = trace(J^T J (J^T J + P)^-1) the number of columns the data (not the prior) determine;
+    covariance = (J^T J / sigma_hat^2 + P)^-1, through an SVD of the stacked square-root system so
+    that an exactly unseen direction without a prior gets no variance instead of an overflow."""
+    p = jf.shape[1]
+    if np.any(precision > 0):
+        # effective parameters, with the declared noise (sigma_hat = 1)
+        u, sv, _ = np.linalg.svd(np.vstack((jf, np.diag(np.sqrt(precision)))), full_matrices=False)
+        p_eff = float(np.sum(u[:m] ** 2))
+    else:
+        p_eff = float(p)
+    dof = max(m - p_eff, 1.0)
+    sigma2 = float(r @ r) / dof
+    a = np.vstack((jf / math.sqrt(max(sigma2, 1e-300)), np.diag(np.sqrt(precision))))
+    _, sv, vt = np.linalg.svd(a, full_matrices=False)
+    tiny = sv < sv.max() * 1e-12 if sv.size else np.zeros(0, bool)
+    inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, sv) ** 2)
+    return (vt.T * inv) @ vt, sigma2

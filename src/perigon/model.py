@@ -32,7 +32,9 @@ from .fileio import atomic_write_text, read_input_text, toml_dumps
 from .kinematics import LENGTH_KINDS, PARAM_KINDS
 
 JOINT_KEYS = {"a", "alpha", "d", "theta", "beta", "limits"}
-TOP_KEYS = {"name", "convention", "joints", "calibration", "description", "source"}
+TOP_KEYS = {"name", "convention", "joints", "calibration", "description", "source", "prior"}
+#: [prior] keys besides per-parameter names: the standard deviation of every length / every angle
+PRIOR_KEYS = {"length_mm", "angle_deg"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +51,10 @@ class RobotModel:
     limits: np.ndarray
     description: str = ""
     calibration: dict[str, Any] = field(default_factory=dict)
+    #: the robot file's [prior] table (file units: mm for a and d, deg for angles): standard deviations
+    #: of each parameter's deviation from this nominal value (``length_mm``, ``angle_deg`` and
+    #: per-parameter entries such as ``d6 = 1.0``); empty: perigon's defaults (see identify.Prior)
+    prior: dict[str, float] = field(default_factory=dict)
 
     @property
     def n_joints(self) -> int:
@@ -123,6 +129,8 @@ class RobotModel:
                 row["limits"] = [_num(math.degrees(lo)), _num(math.degrees(hi))]
             joints.append(row)
         doc["joints"] = joints
+        if self.prior:
+            doc["prior"] = dict(self.prior)
         if self.calibration:
             doc["calibration"] = self.calibration
         return doc
@@ -201,8 +209,28 @@ def model_from_dict(doc: dict[str, Any], source: str = "<robot>") -> RobotModel:
     cal = doc.get("calibration", {})
     if not isinstance(cal, dict):
         raise InputError("'calibration' must be a table", path=source)
+    prior = _parse_prior(doc.get("prior", {}), len(joints), source)
     return RobotModel(name=name, convention=convention, params=params, limits=limits,
-                      description=description, calibration=cal)
+                      description=description, calibration=cal, prior=prior)
+
+
+def _parse_prior(raw: Any, n_joints: int, source: str) -> dict[str, float]:
+    """The [prior] table: positive finite standard deviations, keyed by ``length_mm``, ``angle_deg``
+    or a parameter name (a1.., alpha1.., d1.., theta1.., beta1..; mm or deg)."""
+    if not isinstance(raw, dict):
+        raise InputError("'prior' must be a table ([prior])", path=source)
+    names = {f"{k}{j + 1}" for k in PARAM_KINDS for j in range(n_joints)}
+    out: dict[str, float] = {}
+    for key, val in raw.items():
+        if key not in PRIOR_KEYS and key not in names:
+            raise InputError(f"[prior]: unknown key {_short_repr(key)}; use length_mm, angle_deg or a parameter "
+                             f"name (a1..a{n_joints}, alpha1.., d1.., theta1.., beta1..)", path=source)
+        v = _as_float(val)
+        if v is None or not math.isfinite(v) or v <= 0.0:
+            raise InputError(f"[prior].{key} must be a positive number (a standard deviation, mm or deg), "
+                             f"got {_short_repr(val)}", path=source)
+        out[key] = v
+    return out
 
 
 #: a robot whose every link length is below this many "mm" was written in metres

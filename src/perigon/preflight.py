@@ -297,28 +297,15 @@ GROSS_FIT_MM = 50.0
 GROSS_FIT_POINTS = 2000
 
 
-def registered_tool_rms(model, q: np.ndarray, xyz: np.ndarray, iterations: int = 30) -> float:
+def registered_tool_rms(model, q: np.ndarray, xyz: np.ndarray) -> float:
     """RMS (mm) of ``xyz`` (N, 3) against the model's positions of a point fixed in the flange frame
-    (a tool or reflector offset, estimated) after a best-fit rigid registration (estimated):
-    alternating Kabsch for the registration and linear least squares for the offset."""
-    t = model.fk(q)
-    rot, pos = t[:, :3, :3], t[:, :3, 3]
-    tool = np.zeros(3)
-    r_reg, p_reg = np.eye(3), np.zeros(3)
-    for _ in range(iterations):
-        pred = pos + rot @ tool
-        mp, mx = pred.mean(axis=0), xyz.mean(axis=0)
-        h = (pred - mp).T @ (xyz - mx)
-        u, _, vt = np.linalg.svd(h)
-        d = np.sign(np.linalg.det(vt.T @ u.T))
-        r_reg = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-        p_reg = mx - r_reg @ mp
-        # offset: R_reg (pos + rot tool) + p_reg = xyz, linear in tool
-        back = (xyz - p_reg) @ r_reg - pos               # = rot @ tool, in the base frame
-        a = rot.reshape(-1, 3)
-        tool, *_ = np.linalg.lstsq(a, back.reshape(-1), rcond=None)
-    pred = (pos + rot @ tool) @ r_reg.T + p_reg
-    return float(np.sqrt(np.mean(np.sum((pred - xyz) ** 2, axis=1))))
+    (a tool or reflector offset, estimated) after a best-fit rigid registration (estimated): the
+    "registered_tool" figure of perigon.validate."""
+    from .measurements import TrackerPoints
+    from .validate import tool_registered_errors
+
+    errors, _ = tool_registered_errors(model, TrackerPoints(q=q, xyz=xyz))
+    return float(np.sqrt(np.mean(errors ** 2)))
 
 
 def check_tracker_fits(model, points, tracker_path: str | Path, what: str) -> None:

@@ -29,6 +29,31 @@ from .fileio import atomic_write_text, toml_dumps
 
 STATIONS = ("O", "A", "B", "C", "D")
 DEFAULT_RADIUS_MM = 100.0
+#: defaults of the rig file's [noise] table: the robot's repeatability as a joint-angle noise (1.35e-5
+#: rad: about 0.02 mm at the flange of the ER3B-C30 over its working poses, its specified
+#: repeatability), the PSD's reading noise (the PDP90A's 0.75 um accuracy read as 2 sigma) and a laser
+#: tracker's per-axis noise (the AT960's 15 um + 6 um/m at about 1.5 m, read as 2 sigma)
+DEFAULT_JOINT_SIGMA_RAD = 1.35e-5
+DEFAULT_PSD_SIGMA_MM = 0.375e-3
+DEFAULT_TRACKER_SIGMA_MM = 0.012
+
+
+@dataclass(frozen=True)
+class RigNoise:
+    """The noise the estimator assumes (rig file [noise]; mm and radians here, deg and um in the file).
+
+    joint_sigma_rad: the robot's repeatability as an independent noise on each joint per approach to
+    a pose (propagated to every measured point through the joint Jacobian); psd_sigma_mm: PSD reading
+    noise per axis; tracker_sigma_mm: laser-tracker noise per axis."""
+
+    joint_sigma_rad: float = DEFAULT_JOINT_SIGMA_RAD
+    psd_sigma_mm: float = DEFAULT_PSD_SIGMA_MM
+    tracker_sigma_mm: float = DEFAULT_TRACKER_SIGMA_MM
+
+    def to_toml_dict(self) -> dict[str, float]:
+        return {"joint_sigma_deg": float(math.degrees(self.joint_sigma_rad)),
+                "psd_sigma_um": round(self.psd_sigma_mm * 1e3, 12),
+                "tracker_sigma_mm": float(self.tracker_sigma_mm)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +90,7 @@ class Rig:
     laser_tilt: np.ndarray = field(default_factory=lambda: np.zeros(2))
     robot: str = "er3b-c30"
     name: str = "PEC rig"
+    noise: RigNoise = RigNoise()
 
     # ------------------------------------------------------------------ geometry
     def station_point(self, placement: int, station: str, table_angle_offset: float = 0.0) -> np.ndarray:
@@ -105,12 +131,15 @@ class Rig:
             "laser": {"model": "X650N5", "spot_mm": float(self.spot_mm),
                       "offset_mm": [float(v) for v in self.laser_offset_mm],
                       "tilt_deg": [round(math.degrees(v), 12) for v in self.laser_tilt]},
+            "noise": self.noise.to_toml_dict(),
         }
 
     def save(self, path: str | Path) -> None:
         header = ("# perigon rig: the calibration rig as the user knows it (nominal values).\n"
                   "# Lengths in mm, angles in degrees, positions in the robot base frame.\n"
-                  "# radius_mm: the paper does not give R; 100 mm is perigon's default.\n")
+                  "# radius_mm: the paper does not give R; 100 mm is perigon's default.\n"
+                  "# [noise]: what the estimator assumes: joint_sigma_deg = the robot's repeatability as joint\n"
+                  "# noise per approach, psd_sigma_um = PSD reading noise, tracker_sigma_mm = tracker noise per axis.\n")
         atomic_write_text(path, header + toml_dumps(self.to_toml_dict()))
 
 
@@ -156,7 +185,8 @@ def _number(table: dict, key: str, default: float, where: str, source: str, posi
 
 
 #: the keys a rig file may hold, per table (a misspelt key would silently fall back to a default)
-RIG_KEYS = {"": {"name", "robot", "table", "psd", "laser", "description"},
+RIG_KEYS = {"": {"name", "robot", "table", "psd", "laser", "description", "noise"},
+            "noise": {"joint_sigma_deg", "psd_sigma_um", "tracker_sigma_mm"},
             "table": {"radius_mm", "angles_deg", "placements", "center_mm", "axis", "zero_direction"},
             "placement": {"center_mm", "axis", "zero_direction"},
             "psd": {"model", "aperture_mm", "accuracy_um", "raw_scale_mm"},
@@ -234,13 +264,29 @@ def rig_from_dict(doc: dict[str, Any], source: str = "<rig>") -> Rig:
     offset = _vec(laser.get("offset_mm", [0.0, 0.0]), 2, "laser.offset_mm", source)
     tilt = np.radians(_vec(laser.get("tilt_deg", [0.0, 0.0]), 2, "laser.tilt_deg", source))
     _check_rig_units(radius, angles_deg, aperture, placements, source)
+    noise = noise_from_dict(doc.get("noise", {}), source)
     robot = doc.get("robot", "er3b-c30")
     if not isinstance(robot, str) or not robot:
         raise InputError("field 'robot' must be a robot name", path=source)
     return Rig(placements=tuple(placements), radius_mm=radius, angles=angles, psd_aperture_mm=aperture,
                psd_accuracy_um=accuracy, psd_raw_scale_mm=raw_scale, spot_mm=spot, laser_offset_mm=offset,
-               laser_tilt=tilt,
-               robot=robot, name=str(doc.get("name", "PEC rig")))
+               laser_tilt=tilt, robot=robot, name=str(doc.get("name", "PEC rig")), noise=noise)
+
+
+def noise_from_dict(table: Any, source: str) -> RigNoise:
+    """The [noise] table (deg, um, mm in the file); missing keys take the documented defaults."""
+    if not isinstance(table, dict):
+        raise InputError("[noise] must be a table", path=source)
+    _no_unknown_keys(table, "noise", "[noise]", source)
+    joint = _number(table, "joint_sigma_deg", math.degrees(DEFAULT_JOINT_SIGMA_RAD), "noise", source)
+    psd = _number(table, "psd_sigma_um", DEFAULT_PSD_SIGMA_MM * 1e3, "noise", source)
+    tracker = _number(table, "tracker_sigma_mm", DEFAULT_TRACKER_SIGMA_MM, "noise", source)
+    if joint > 0.5:
+        raise InputError(f"noise.joint_sigma_deg = {joint:g} deg is no robot's repeatability (radians? arc-seconds?)",
+                         path=source)
+    if tracker > 5.0:
+        raise InputError(f"noise.tracker_sigma_mm = {tracker:g} mm is no tracker's noise (um?)", path=source)
+    return RigNoise(math.radians(joint), psd * 1e-3, tracker)
 
 
 def load_rig(path: str | Path) -> Rig:

@@ -1,15 +1,21 @@
-"""Validation against laser-tracker points: position errors of a model, absolute and registered.
+"""Validation against laser-tracker points: position errors of a model, three ways.
 
-Two figures answer two questions:
+A tracker measures a reflector (or a probe tip) at an offset ``tool`` [mm] in the flange frame, so
+the model's point is p + R tool. Three figures answer three questions:
 
-* **absolute** (tracker frame = robot base frame): how far the flange really is from where the
-  model puts it in the base frame. This is what a robot program sees, but relative constraints
-  (PEC, radius, point coincidence) cannot see the base frame (theta1, d1), so for them it mixes the
-  calibration with an unknown base placement.
+* **absolute** (tracker frame = robot base frame, the reflector where ``tool`` says): how far the
+  point really is from where the model puts it in the base frame. Relative constraints (PEC, radius,
+  the table geometry) cannot see the base frame (theta1, d1), so for them this mixes the calibration
+  with an unknown base placement.
 * **registered** (best-fit rigid transform of the measured points onto the model's points, then
   errors): how well the model's *shape* of the workspace matches reality, independent of where the
-  base frame is. This is the figure by which relative methods are judged (and what a user gets
-  after a standard base-frame registration).
+  base frame is: what a user gets after a standard base-frame registration.
+* **registered_tool** (base frame *and* the measured point's offset in the flange frame fitted, 6 + 3
+  unknowns): what a user gets after the base registration and the TCP teach-in that every robot
+  program starts with. The last link's errors (d6, a6, alpha6, theta6) and a tool's mounting are one
+  constant transform in the flange frame, which the TCP absorbs. **This is the figure to read** for
+  how accurately a calibrated robot will move a taught tool; the other two say how much of that the
+  base and TCP set-up would have to make up.
 """
 from __future__ import annotations
 
@@ -20,6 +26,8 @@ import numpy as np
 from .constraints.tracker import kabsch
 from .measurements import TrackerPoints
 from .model import RobotModel
+
+FRAMES = ("absolute", "registered", "registered_tool")
 
 
 @dataclass(frozen=True)
@@ -36,9 +44,16 @@ def stats(errors: np.ndarray) -> ErrorStats:
     return ErrorStats(float(np.mean(errors)), float(np.max(errors)), float(np.sqrt(np.mean(errors ** 2))))
 
 
-def position_errors(model: RobotModel, points: TrackerPoints, *, registered: bool) -> np.ndarray:
-    """Distance [mm] between each measured point and the model's flange position."""
-    predicted = model.fk(points.q)[:, :3, 3]
+def model_points(model: RobotModel, q: np.ndarray, tool_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The model's measured point (N, 3) [mm]: flange origin + R_flange tool, base frame."""
+    t = model.fk(q)
+    return t[:, :3, 3] + t[:, :3, :3] @ np.asarray(tool_mm, dtype=float)
+
+
+def position_errors(model: RobotModel, points: TrackerPoints, *, registered: bool,
+                    tool_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Distance [mm] between each measured point and the model's point (``tool_mm`` in the flange frame)."""
+    predicted = model_points(model, points.q, tool_mm)
     measured = points.xyz
     if registered:
         r, t = kabsch(measured, predicted)
@@ -46,21 +61,76 @@ def position_errors(model: RobotModel, points: TrackerPoints, *, registered: boo
     return np.linalg.norm(measured - predicted, axis=1)
 
 
+def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0),
+                           iterations: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Errors [mm] after fitting the tracker-to-base transform and the point's offset in the flange
+    frame together (Gauss-Newton on 9 unknowns from the Kabsch registration at ``tool_mm``), and the
+    fitted offset (3,) [mm].
+
+    Residual R m_i + b - (p_i + R_i t): small rotation w of the registration (R = exp([w]x) R0),
+    translation b, tool t; linear in b and t, so a few iterations converge to 1e-12 mm."""
+    from scipy.spatial.transform import Rotation
+
+    frames = model.fk(points.q)
+    rot_f, p = frames[:, :3, :3], frames[:, :3, 3]
+    m = points.xyz
+    tool = np.asarray(tool_mm, dtype=float).copy()
+    r0, b = kabsch(m, p + rot_f @ tool)
+    rot = r0
+    n = m.shape[0]
+    for _ in range(iterations):
+        world = m @ rot.T
+        res = (world + b - (p + rot_f @ tool)).reshape(-1)
+        jac = np.zeros((n, 3, 9))
+        # d(exp([w]x) world)/dw at w = 0 is -[world]x
+        jac[:, 0, 1], jac[:, 0, 2] = world[:, 2], -world[:, 1]
+        jac[:, 1, 0], jac[:, 1, 2] = -world[:, 2], world[:, 0]
+        jac[:, 2, 0], jac[:, 2, 1] = world[:, 1], -world[:, 0]
+        jac[:, :, 3:6] = np.eye(3)
+        jac[:, :, 6:9] = -rot_f
+        step, *_ = np.linalg.lstsq(jac.reshape(-1, 9), -res, rcond=None)
+        rot = Rotation.from_rotvec(step[:3]).as_matrix() @ rot
+        b = b + step[3:6]
+        tool = tool + step[6:9]
+        if np.abs(step).max() < 1e-13:
+            break
+    errors = np.linalg.norm(m @ rot.T + b - (p + rot_f @ tool), axis=1)
+    return errors, tool
+
+
 @dataclass(frozen=True)
 class Validation:
     points: int
-    errors: dict[str, dict[str, np.ndarray]]   # [absolute|registered][nominal|calibrated] -> (N,) mm
+    errors: dict[str, dict[str, np.ndarray]]   # [absolute|registered|registered_tool][nominal|calibrated] -> (N,) mm
+    tool_mm: dict[str, list[float]]            # fitted point offset in the flange frame, per model [mm]
+    nominal_tool_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def summary(self) -> dict:
-        out = {"points": self.points}
-        for frame, by_model in self.errors.items():
-            out[frame] = {name: stats(e).as_dict() for name, e in by_model.items()}
+        """The `validate --json` document (keys are a contract)."""
+        out: dict = {"points": self.points}
+        for frame in ("absolute", "registered"):
+            out[frame] = {name: stats(e).as_dict() for name, e in self.errors[frame].items()}
+        tool = {name: stats(e).as_dict() for name, e in self.errors["registered_tool"].items()}
+        tool["tool_mm"] = {name: [float(v) for v in t] for name, t in self.tool_mm.items()}
+        out["registered_tool"] = tool
+        out["nominal_tool_mm"] = [float(v) for v in self.nominal_tool_mm]
         return out
 
 
-def validate(nominal: RobotModel, calibrated: RobotModel, points: TrackerPoints) -> Validation:
-    """Errors of the nominal and the calibrated model at every tracker point, both frames."""
-    errors = {frame: {"nominal": position_errors(nominal, points, registered=reg),
-                      "calibrated": position_errors(calibrated, points, registered=reg)}
-              for frame, reg in (("absolute", False), ("registered", True))}
-    return Validation(points=len(points), errors=errors)
+def validate(nominal: RobotModel, calibrated: RobotModel, points: TrackerPoints,
+             tool_mm=(0.0, 0.0, 0.0), calibrated_tool_mm=None) -> Validation:
+    """Errors of the nominal and the calibrated model at every tracker point, in the three frames.
+
+    ``tool_mm``: the measured point's nominal offset in the flange frame [mm]; ``calibrated_tool_mm``:
+    the calibrated model's own estimate of it (a tracker calibration's reflector), default ``tool_mm``."""
+    tools = {"nominal": tuple(float(v) for v in tool_mm),
+             "calibrated": tuple(float(v) for v in (tool_mm if calibrated_tool_mm is None else calibrated_tool_mm))}
+    models = {"nominal": nominal, "calibrated": calibrated}
+    errors: dict[str, dict[str, np.ndarray]] = {f: {} for f in FRAMES}
+    fitted: dict[str, list[float]] = {}
+    for name, model in models.items():
+        errors["absolute"][name] = position_errors(model, points, registered=False, tool_mm=tools[name])
+        errors["registered"][name] = position_errors(model, points, registered=True, tool_mm=tools[name])
+        errors["registered_tool"][name], t = tool_registered_errors(model, points, tools[name])
+        fitted[name] = [float(v) for v in t]
+    return Validation(points=len(points), errors=errors, tool_mm=fitted, nominal_tool_mm=tools["nominal"])

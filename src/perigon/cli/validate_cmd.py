@@ -26,8 +26,12 @@ import click
 @click.option("--cycles", type=click.IntRange(min=2), default=30, show_default=True,
               help="--iso9283: cycles per pose (ISO 9283 prescribes 30).")
 @click.option("--seed", type=int, default=0, show_default=True, help="--iso9283: seed of the simulated noise.")
+@click.option("--tool", "tool", default=None,
+              help="Offset X,Y,Z (mm, flange frame) of the point the tracker measures (its reflector) [default: "
+                   "0,0,0 for the nominal model; for the calibrated model the reflector offset its tracker "
+                   "calibration estimated, if any, else the same].")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube_center, cycles, seed,
+def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube_center, cycles, seed, tool,
              as_json) -> None:
     from pathlib import Path
 
@@ -49,7 +53,13 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
     points = read_tracker(tracker_path, model.n_joints)
     check_tracker_against(points, base, tracker_path)
     check_tracker_fits(base, points, tracker_path, f"{base.name}, the nominal robot of {model_path}")
-    summary = run(base, model, points).summary()
+    nominal_tool = tuple(parse_floats(tool, "--tool", 3)) if tool else (0.0, 0.0, 0.0)
+    cal_tool = nominal_tool
+    recorded = (model.calibration or {}).get("tracker_tool_mm")
+    if tool is None and isinstance(recorded, list) and len(recorded) == 3:
+        cal_tool = tuple(float(v) for v in recorded)
+    summary = run(base, model, points, tool_mm=nominal_tool, calibrated_tool_mm=cal_tool).summary()
+    summary["calibrated_tool_mm"] = [float(v) for v in cal_tool]
     test = None
     if iso:
         from ..iso9283 import simulate_test
@@ -72,12 +82,21 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
         echo_json(summary)
         return
     rows = []
-    for frame in ("absolute", "registered"):
+    words = {"absolute": "absolute (tracker frame = base frame)", "registered": "after base fit",
+             "registered_tool": "after base and TCP fit"}
+    for frame in ("absolute", "registered", "registered_tool"):
         for which in ("nominal", "calibrated"):
             s = summary[frame][which]
-            rows.append([frame, which, s["mean_mm"], s["max_mm"], s["rms_mm"]])
-    click.echo(f"{summary['points']} tracker points, position error of the flange")
+            rows.append([words[frame], which, s["mean_mm"], s["max_mm"], s["rms_mm"]])
+    t_nom, t_cal = summary["registered_tool"]["tool_mm"]["nominal"], summary["registered_tool"]["tool_mm"]["calibrated"]
+    click.echo(f"{summary['points']} tracker points, position error of the measured point (reflector at "
+               f"({', '.join(f'{v:g}' for v in summary['nominal_tool_mm'])}) mm in the flange frame for the nominal "
+               f"model, ({', '.join(f'{v:g}' for v in summary['calibrated_tool_mm'])}) mm for the calibrated)")
     click.echo(format_table(["frame", "model", "mean (mm)", "max (mm)", "rms (mm)"], rows, floatfmt="{:.4f}"))
+    click.echo("read 'after base and TCP fit': what the robot achieves once its base frame is registered and its "
+               "tool taught, as every robot cell does; the TCP fit found the measured point at "
+               f"({', '.join(f'{v:.3f}' for v in t_nom)}) mm (nominal model) and "
+               f"({', '.join(f'{v:.3f}' for v in t_cal)}) mm (calibrated) in the flange frame")
     if test is not None:
         click.echo(render_iso(summary["iso9283"]))
 

@@ -221,7 +221,7 @@ def fit_anchor_offset(samples: DistanceSamples, model: RobotModel, *, loss: str 
 
 def calibrate_distance(session, *, params: str = "auto", loss: str = "linear", threshold: float | None = None,
                        fix: Iterable[str] | str | None = None, sensor_sigma_mm: float = DEFAULT_SENSOR_SIGMA_MM,
-                       free_tool: bool = False):
+                       free_tool: bool = False, prior: str | None = "default", workspace=None):
     """Identify the robot from distance rows (``session.distance``); returns a Calibration.
 
     Steps: sphere fit (initial anchor and offset); anchor and offset alone with the nominal robot
@@ -230,7 +230,8 @@ def calibrate_distance(session, *, params: str = "auto", loss: str = "linear", t
     "tool"} (offset 0: L is the whole distance, as for a bar of known length; tool 0: the wire is
     attached at the flange centre)."""
     from ..calibrate import Calibration, _finish
-    from ..identify import DEFAULT_THRESHOLD, Problem, default_candidates, parse_params, select_parameters, solve
+    from ..identify import (DEFAULT_THRESHOLD, Problem, default_candidates, parse_params, prior_vector, resolve_prior,
+                            select_parameters, solve)
 
     samples: DistanceSamples | None = session.distance
     if samples is None:
@@ -249,7 +250,11 @@ def calibrate_distance(session, *, params: str = "auto", loss: str = "linear", t
     is_tool = np.array([b == TOOL for b in problem.block_of])
     before = solve(problem, problem.free0 & ~is_robot & ~is_tool, loss=loss, f_scale=F_SCALE)
     selection = select_parameters(problem, before.x, threshold=threshold, forced=listed, kinds=set(KINDS))
-    solution = solve(problem, selection.kept, x0=before.x, loss=loss, f_scale=F_SCALE)
+    prior_obj = resolve_prior(prior, nominal)
+    free = selection.kept.copy()
+    if prior_obj is not None:
+        free |= is_robot & np.array([n in set(candidates) for n in problem.names])
+    solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj))
     vals = problem.values(solution.x)
     model = nominal.with_vector(vals[ROBOT], name=f"{nominal.name} calibrated (distance)")
     r_before = problem.raw_residuals(before.x)[0]
@@ -308,8 +313,8 @@ def calibrate_distance(session, *, params: str = "auto", loss: str = "linear", t
         notes.append("length offset held at 0: L is the whole distance from the anchor")
     cal = Calibration(method="distance", session=session, model=model, problem=problem, selection=selection,
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=st_a["rms_mm"],
-                      residual_unit="mm", notes=notes, extra=extra)
-    return _finish(cal)
+                      residual_unit="mm", notes=notes, extra=extra, prior=prior_obj)
+    return _finish(cal, workspace)
 
 
 def _large_corrections(nominal, model, solution, problem) -> list[str]:

@@ -48,51 +48,93 @@ def indexing_errors(values: np.ndarray) -> np.ndarray:
     return np.concatenate((values, [-values.sum()]))
 
 
+K_FROM = np.array([1, 2, 3, 4])
+K_TO = np.array([2, 3, 4, 1])
+
+
+def set_whitener(grad_from: np.ndarray, grad_to: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """(S, 4, 4) whitening matrices of a set's four rows, each a function of two station points and
+    of O: r_j = f(X_O, X_from(j), X_to(j)) with gradients ``grad_from`` (S, 4, 3) with respect to
+    X_from and ``grad_to`` (S, 4, 3) with respect to X_to (then -(sum) for X_O, or only ``grad_from``
+    when ``grad_to`` is None), and the station points' covariances ``cov`` (S, 5, 3, 3). The rows
+    share O (and each station point appears in two angles), so they are correlated: the whitening
+    counts each measurement once."""
+    s = grad_from.shape[0]
+    g = np.zeros((s, 4, 5, 3))
+    rows = np.arange(4)
+    g[:, rows, K_FROM] = grad_from
+    if grad_to is not None:
+        g[:, rows, K_TO] += grad_to
+        g[:, :, 0] = -(grad_from + grad_to)
+    else:
+        g[:, :, 0] = -grad_from
+    row_cov = np.einsum("sikx,skxy,sjky->sij", g, cov, g)
+    # the four angles of a set always sum to 360 deg (eq. 8): their covariance has rank 3, and the
+    # direction of the sum carries neither noise nor information; it gets a zero row
+    val, vec = np.linalg.eigh(row_cov)
+    keep = val > 1e-9 * val.max(axis=1, keepdims=True)
+    inv_sqrt = np.where(keep, 1.0 / np.sqrt(np.where(keep, val, 1.0)), 0.0)
+    return np.einsum("sk,sik->ski", inv_sqrt, vec)
+
+
+def apply_set_whitener(whitener: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """Rows (4S,) or (4S, k) times each set's (4, 4) whitener."""
+    shaped = rows.reshape((whitener.shape[0], 4) + rows.shape[1:])
+    return np.einsum("sab,sb...->sa...", whitener, shaped).reshape(rows.shape)
+
+
 class PecAngles:
-    """Four exact angle residuals per set [rad]."""
+    """Four exact angle residuals per set [rad], whitened per set (see `set_whitener`) with the
+    station points' noise from the rig's [noise] table."""
 
     name = "pec"
     unit = "rad"
 
-    def __init__(self, spots: BeamSpots, rig: Rig, *, indexing_free: bool = False, point_sigma_mm: float = 0.008):
+    def __init__(self, spots: BeamSpots, rig: Rig, *, indexing_free: bool = False):
         self.spots, self.rig = spots, rig
         self.indexing_free = indexing_free
         phi = np.asarray(rig.angles)
         self.nominal_intervals = np.array([phi[1] - phi[0], phi[2] - phi[1], phi[3] - phi[2],
                                            2 * math.pi + phi[0] - phi[3]])
         self.n_sets = spots.index.shape[0]
-        # each station point is the mean of two poses: sigma / sqrt(2); an angle at radius R with
-        # both ends noisy: about 2 sigma_X / R
-        sigma_x = point_sigma_mm / math.sqrt(2.0)
-        self._sigma = np.full(4 * self.n_sets, 2.0 * sigma_x / rig.radius_mm)
+        _, ga, gb, _ = self._angles(spots.starting_state())
+        self.whitener = set_whitener(ga, gb, spots.station_covariance(rig.noise))
 
     def blocks(self) -> list[Block]:
         return self.spots.blocks() + [indexing_block(self.indexing_free)]
 
     def sigma(self) -> np.ndarray:
-        return self._sigma
+        return np.ones(4 * self.n_sets)
 
-    def evaluate(self, state: State):
-        x, dxr, dxl, dxp, m = self.spots.station_points(state)
-        s = x.shape[0]
+    def whiten(self, rows: np.ndarray) -> np.ndarray:
+        return apply_set_whitener(self.whitener, rows)
+
+    def _angles(self, state: State):
+        """theta (S, 4), d theta / d X_from and d X_to (S, 4, 3) each, and the station points' data."""
+        pts = self.spots.station_points(state)
+        x, m = pts[0], pts[4]
         o = x[:, 0]
-        k_from = np.array([1, 2, 3, 4])
-        k_to = np.array([2, 3, 4, 1])
-        a = x[:, k_from] - o[:, None]
-        b = x[:, k_to] - o[:, None]
+        a = x[:, K_FROM] - o[:, None]
+        b = x[:, K_TO] - o[:, None]
         mm = m[:, None, :]
         a_p = a - np.einsum("ski,ski->sk", a, np.broadcast_to(mm, a.shape))[..., None] * mm
         b_p = b - np.einsum("ski,ski->sk", b, np.broadcast_to(mm, b.shape))[..., None] * mm
         cross = _cross(a_p, b_p)
         theta = np.arctan2(np.einsum("ski,ski->sk", cross, np.broadcast_to(mm, cross.shape)),
                            np.einsum("ski,ski->sk", a_p, b_p))
+        mb = np.broadcast_to(mm, a_p.shape)
+        ga = -_cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
+        gb = _cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
+        return theta, ga, gb, pts
+
+    def evaluate(self, state: State):
+        theta, ga, gb, (x, dxr, dxl, dxp, _) = self._angles(state)
+        s = x.shape[0]
+        k_from, k_to = K_FROM, K_TO
         eps = indexing_errors(state.values[INDEXING])
         r = (theta - self.nominal_intervals[None] - eps[None]).reshape(-1)
         if not state.want_jacobian:
             return r, {}
-        mb = np.broadcast_to(mm, a_p.shape)
-        ga = -_cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
-        gb = _cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
 
         def chain(dx):
             d_a = dx[:, k_from] - dx[:, :1]

@@ -9,22 +9,30 @@ import numpy as np
 
 from ..rig import Rig
 from .base import ROBOT, Block, State
+from .pec import apply_set_whitener, set_whitener
 from .spots import LASER, PLANE, BeamSpots
 
 RADIUS = "radius"
 
 
 class RadiusDistances:
-    """Four distance residuals per set [mm]."""
+    """Four distance residuals per set [mm], whitened per set (they share O; see pec.set_whitener)
+    with the station points' noise from the rig's [noise] table."""
 
     name = "radius"
     unit = "mm"
 
-    def __init__(self, spots: BeamSpots, rig: Rig, *, radius_free: bool = False, point_sigma_mm: float = 0.008):
+    def __init__(self, spots: BeamSpots, rig: Rig, *, radius_free: bool = False):
         self.spots, self.rig = spots, rig
         self.radius_free = radius_free
         self.n_sets = spots.index.shape[0]
-        self._sigma = np.full(4 * self.n_sets, point_sigma_mm)   # two station points of sigma/sqrt(2)
+        x = spots.station_points(spots.starting_state())[0]
+        d = x[:, 1:] - x[:, :1]
+        unit = d / np.linalg.norm(d, axis=2, keepdims=True)
+        self.whitener = set_whitener(unit, None, spots.station_covariance(rig.noise))
+
+    def whiten(self, rows: np.ndarray) -> np.ndarray:
+        return apply_set_whitener(self.whitener, rows)
 
     def blocks(self) -> list[Block]:
         radius = Block(RADIUS, ["radius"], np.array([self.rig.radius_mm]), ["mm"], np.array([self.radius_free]),
@@ -32,7 +40,7 @@ class RadiusDistances:
         return self.spots.blocks() + [radius]
 
     def sigma(self) -> np.ndarray:
-        return self._sigma
+        return np.ones(4 * self.n_sets)
 
     def evaluate(self, state: State):
         x, dxr, dxl, dxp, _ = self.spots.station_points(state)

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..measurements import Measurements
 from ..model import RobotModel
-from ..rig import STATIONS, Rig, beam_lines
+from ..rig import STATIONS, Rig, beam_lines, laser_direction_local
 from .base import Block, State, perpendicular_basis, skew
 
 LASER = "laser"
@@ -37,7 +37,7 @@ class BeamSpots:
 
     def __init__(self, meas: Measurements, rig: Rig, nominal: RobotModel, *, plane_mode: str = "set",
                  laser_free: bool = False, plane_free: bool = False, drift: bool = False):
-        self.meas, self.rig = meas, rig
+        self.meas, self.rig, self.nominal = meas, rig, nominal
         self.q = meas.q
         self.index = meas.index()                     # (S, 5, 2)
         self.set_ids = meas.set_ids()
@@ -162,6 +162,44 @@ class BeamSpots:
             out = (c, d_robot, d_laser, d_plane, n)
         state.cache[key] = out
         return out
+
+    def joint_sensitivity(self, robot: RobotModel) -> np.ndarray:
+        """(M, 3, n) derivative of each model spot [mm] with respect to the pose's joint angles [rad],
+        at the laser's and planes' starting values: how a joint-angle error (the robot's
+        repeatability) moves the spot in the PSD plane."""
+        values = {b.name: b.x0 for b in self.blocks()}
+        state = State(robot=robot, values=values, want_jacobian=False)
+        c, _, _, _, n = self.evaluate(state)
+        frames = robot.fk(self.q)
+        r, p = frames[:, :3, :3], frames[:, :3, 3]
+        u = np.einsum("mij,j->mi", r, laser_direction_local(self.rig.laser_tilt))
+        nu = np.einsum("mi,mi->m", n, u)
+        proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]
+        spot = c + self.correction
+        jq = robot.joint_jacobian(self.q)
+        return proj @ (jq[:, :3] - skew(spot - p) @ jq[:, 3:])
+
+    def spot_covariance(self, robot: RobotModel, joint_sigma_rad: float, psd_sigma_mm: float) -> np.ndarray:
+        """(M, 2, 2) covariance [mm^2] of each model spot in the plane basis (ea, eb) of its group: the
+        joint noise of one approach to the pose through `joint_sensitivity`, plus the PSD's reading
+        noise on each axis."""
+        sens = self.joint_sensitivity(robot)
+        basis = np.stack((self.ea_group[self.group], self.eb_group[self.group]), axis=1)     # (M, 2, 3)
+        s2 = np.einsum("mai,min->man", basis, sens)
+        return joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", s2, s2) + psd_sigma_mm ** 2 * np.eye(2)[None]
+
+    def station_covariance(self, noise) -> np.ndarray:
+        """(S, 5, 3, 3) covariance [mm^2] of each station point (the mean of its two poses' spots),
+        from the nominal robot and the rig's [noise] (see `spot_covariance`), in base-frame axes."""
+        c2 = self.spot_covariance(self.nominal, noise.joint_sigma_rad, noise.psd_sigma_mm)
+        basis = np.stack((self.ea_group[self.group], self.eb_group[self.group]), axis=1)      # (M, 2, 3)
+        c3 = np.einsum("mai,mab,mbj->mij", basis, c2, basis)
+        idx = self.index
+        return 0.25 * (c3[idx[:, :, 0]] + c3[idx[:, :, 1]])
+
+    def starting_state(self) -> State:
+        """The nominal robot with every block at its starting value (for fixed noise weights)."""
+        return State(robot=self.nominal, values={b.name: b.x0 for b in self.blocks()}, want_jacobian=True)
 
     def plane_columns(self, d_rows: np.ndarray, row_group: np.ndarray) -> np.ndarray:
         """(R, 3) derivatives w.r.t. each row's own plane -> (R, 3 * n_groups) block Jacobian."""

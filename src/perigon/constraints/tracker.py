@@ -1,7 +1,8 @@
 """Laser-tracker positions: the classic absolute calibration.
 
-Residual = R_tb x_i + t_tb - p_i(delta) [mm], three rows per point, where x_i is the measured
-flange position in the tracker frame, p_i the model's flange position in the base frame and
+Residual = R_tb x_i + t_tb - (p_i(delta) + R_i(delta) t) [mm], three rows per point, where x_i is the
+measured reflector position in the tracker frame, p_i, R_i the model's flange pose in the base frame,
+t the reflector's offset in the flange frame (block ``tracker_tool``) and
 (R_tb, t_tb) the tracker-to-base transform: either known (the identity, tracker frame = base frame)
 or estimated as six extra unknowns (block ``tracker_frame``: rotations rx, ry, rz [rad] applied as
 Rx Ry Rz on top of an initial best-fit rotation, and a translation [mm]). With the frame estimated,
@@ -14,9 +15,10 @@ import numpy as np
 
 from ..measurements import TrackerPoints
 from ..model import RobotModel
-from .base import ROBOT, Block, State
+from .base import ROBOT, Block, State, skew
 
 FRAME = "tracker_frame"
+TOOL = "tracker_tool"
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -45,26 +47,54 @@ def _rz(a):
 
 
 class TrackerPositions:
+    """Three rows per tracker point [mm], whitened per point by the covariance of that point (the
+    robot's repeatability through the joint Jacobian of the measured point, plus the tracker's own
+    noise per axis; both from the rig's [noise] table, or its defaults).
+
+    The measured point is a reflector at ``tool`` in the flange frame (block ``tracker_tool``, 3
+    unknowns [mm], estimated unless ``tool_free`` is False): a tracker never measures the flange
+    itself, and the reflector's offset is the same kind of unknown as the TCP."""
+
     name = "tracker"
     unit = "mm"
 
     def __init__(self, points: TrackerPoints, nominal: RobotModel, *, estimate_frame: bool = True,
-                 sigma_mm: float = 0.013):
+                 tool_mm=(0.0, 0.0, 0.0), tool_free: bool = True, noise=None):
+        from ..rig import RigNoise
+
+        noise = noise or RigNoise()
         self.points = points
         self.estimate_frame = estimate_frame
+        self.tool0 = np.asarray(tool_mm, dtype=float)
+        self.tool_free = tool_free
+        frames = nominal.fk(points.q)
+        model_pts = frames[:, :3, 3] + frames[:, :3, :3] @ self.tool0
         if estimate_frame:
-            self.r0, self.t0 = kabsch(points.xyz, nominal.fk(points.q)[:, :3, 3])
+            self.r0, self.t0 = kabsch(points.xyz, model_pts)
         else:
             self.r0, self.t0 = np.eye(3), np.zeros(3)
-        self._sigma = np.full(3 * len(points), sigma_mm)
+        # per-point noise: joint noise through the point's velocity Jacobian, plus the tracker's
+        jq = nominal.joint_jacobian(points.q)
+        lever = frames[:, :3, :3] @ self.tool0
+        jp = jq[:, :3] - skew(lever) @ jq[:, 3:]
+        cov = noise.joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", jp, jp) + noise.tracker_sigma_mm ** 2 * np.eye(3)
+        self.whitener = np.linalg.inv(np.linalg.cholesky(cov))
+        self.m = 3 * len(points)
 
     def blocks(self) -> list[Block]:
         return [Block(FRAME, ["frame_rx", "frame_ry", "frame_rz", "frame_tx", "frame_ty", "frame_tz"],
                       np.zeros(6), ["rad"] * 3 + ["mm"] * 3, np.full(6, self.estimate_frame),
-                      np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0]), "tracker-to-base transform")]
+                      np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0]), "tracker-to-base transform"),
+                Block(TOOL, ["tool_x", "tool_y", "tool_z"], self.tool0.copy(), ["mm"] * 3,
+                      np.full(3, self.tool_free), np.full(3, 1.0),
+                      "the tracker's reflector: its offset in the flange frame")]
 
     def sigma(self) -> np.ndarray:
-        return self._sigma
+        return np.ones(self.m)
+
+    def whiten(self, rows: np.ndarray) -> np.ndarray:
+        shaped = rows.reshape((len(self.points), 3) + rows.shape[1:])
+        return np.einsum("mab,mb...->ma...", self.whitener, shaped).reshape(rows.shape)
 
     def frame(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tracker-to-base rotation and translation for block values."""
@@ -73,19 +103,23 @@ class TrackerPositions:
 
     def evaluate(self, state: State):
         v = state.values[FRAME]
+        tool = state.values[TOOL]
         rot, trans = self.frame(v)
         world = self.points.xyz @ rot.T + trans
         robot = state.robot
-        p = robot.fk(self.points.q)[:, :3, 3]
+        frames = robot.fk(self.points.q)
+        rf = frames[:, :3, :3]
+        lever = rf @ tool
+        p = frames[:, :3, 3] + lever
         r = (world - p).reshape(-1)
         if not state.want_jacobian:
             return r, {}
         jr = robot.param_jacobian(self.points.q)
-        d_robot = -jr[:, :3].reshape(-1, jr.shape[2])
+        d_robot = -(jr[:, :3] - skew(lever) @ jr[:, 3:]).reshape(-1, jr.shape[2])
         (rx, drx), (ry, dry), (rz, drz) = _rx(v[0]), _ry(v[1]), _rz(v[2])
         d_rots = (drx @ ry @ rz @ self.r0, rx @ dry @ rz @ self.r0, rx @ ry @ drz @ self.r0)
         d_frame = np.zeros((len(self.points), 3, 6))
         for k, dr in enumerate(d_rots):
             d_frame[:, :, k] = self.points.xyz @ dr.T
         d_frame[:, :, 3:] = np.eye(3)[None]
-        return r, {ROBOT: d_robot, FRAME: d_frame.reshape(-1, 6)}
+        return r, {ROBOT: d_robot, FRAME: d_frame.reshape(-1, 6), TOOL: (-rf).reshape(-1, 3)}

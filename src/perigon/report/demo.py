@@ -63,7 +63,7 @@ def parameter_table(result: DemoResult) -> tuple[list[str], list[list]]:
         row = [n, unit, preset.get(n, 0.0)]
         for res in result.results.values():
             r = {x["name"]: x for x in res.calibration.robot_rows()}.get(n)
-            if r is None or r["status"] != "identified":
+            if r is None or r["status"] == "unidentifiable":
                 row += ["not identifiable", ""]
             else:
                 row += [r["delta"], "" if r["std"] is None else r["std"]]
@@ -84,23 +84,40 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
         "fig-rig.png": figures.rig_sketch(result.simulation, result.rig),
     }
     floor = noise_floor(result.simulation)
+    rows_by = {r["method"]: r for r in result.table()}
+    lead = ""
+    if "combined-planned" in rows_by and "pec" in rows_by:
+        cp, pec = rows_by["combined-planned"], rows_by["pec"]
+        lead = ("<p class=\"lead\"><b>In one line:</b> after fitting the base frame and the TCP, as every robot "
+                f"cell does, the PSD rig alone takes this robot from {cp['before_tool_mm']:.3f} mm to "
+                f"<b>{cp['after_tool_mm']:.3f} mm</b> mean error with a planned session of "
+                f"{result.planned.measurements.set_ids().size} sets (perigon combined), against "
+                f"{pec['after_tool_mm']:.3f} mm for the paper's method on the paper's plan; the paper reports "
+                "0.953 -> 0.211 mm. The noise floor (a perfect model) is "
+                f"{result.floors.mean('noise'):.3f} mm.</p>")
     intro = (
         "<p>This report was produced by <code>perigon demo</code>: a simulated calibration of the ER3B-C30 by the "
-        "Perigon Error Close method (Li et al., IEEE Access 2022), the geometric radius constraint and a laser "
-        "tracker, each validated on held-out laser-tracker points.</p>"
-        "<p class=\"note\">Errors are <b>registered</b>: measured points are fitted onto the model's by a best-fit "
-        "rigid transform before the distance is taken. Relative constraints (angles, distances between measured "
-        "points) cannot see where the robot base is (theta1, d1), so this is the figure that compares methods "
-        "fairly; absolute errors are in <code>summary.csv</code>. Even a perfect model shows "
+        "Perigon Error Close method (Li et al., IEEE Access 2022), the geometric radius constraint, perigon's "
+        "full-rig estimator and a laser tracker, each validated on held-out laser-tracker points.</p>" + lead +
+        "<p class=\"note\">Three figures: <b>after base and TCP fit</b> (the measured points fitted onto the "
+        "model's by a rigid transform and the measured point's offset in the flange frame, as a TCP teach-in "
+        "does: the figure to read, what a robot with a taught tool achieves); <b>after base fit</b> (the rigid "
+        "transform only: relative constraints cannot see where the robot base is, theta1 and d1); absolute "
+        "figures are in <code>summary.csv</code>. Even a perfect model shows "
         f"{floor:.3f} mm mean error here: the tracker's noise and the robot's repeatability at the validation "
         "points.</p>"
-        "<p>The tracker method calibrates on 50 tracker points of its own and is validated on the other 50; "
-        "pec, radius and combined use the PSD rig only. <b>combined</b> is perigon's full-rig estimator: PEC "
-        "angles, radius and point coincidence together, with the table's indexing errors (tied by the perigon "
-        "closure), the PSD planes and the laser mounting as unknowns. The <b>floor</b> row is the true error "
-        "projected onto what the PSD data can identify (nominal elsewhere): what an estimator could reach with "
-        "this plan. It is not a strict bound: where unseen errors are correlated with seen ones, an estimator can "
-        "absorb part of them, and its ratio to the floor ('x floor') drops below 1.</p>")
+        "<p>The tracker method calibrates on 50 tracker points of its own (its reflector offset estimated) and is "
+        "validated on the other 50; pec, radius and combined use the PSD rig only. <b>combined</b> is perigon's "
+        "full-rig estimator: every recorded spot must lie on the PSD centre it was centred on, the centres placed "
+        "by the rotary table, with the table's indexing errors (tied by the perigon closure), its placement, the "
+        "PSD planes, PSD1's offset and the laser mounting as unknowns, each pose weighed by its own noise. "
+        "<b>combined-planned</b> is the same estimator on the session <code>perigon plan</code> makes for this "
+        "robot and rig (tilted beams, two table placements). Every method carries a prior on each parameter "
+        "(0.2 mm, 0.03 deg), so that what the data cannot see stays at nominal instead of leaking into what "
+        "they see. The <b>floor</b> rows are models made from the truth: the noise floor (the true robot), the "
+        "beam floor (theta1, d1, d6, theta6 at nominal: what no beam sees) and the mounting floor (also a6, "
+        "alpha6); after the base and TCP fit all three are the noise floor, so nothing a beam cannot see stands "
+        "between a PSD calibration and tracker-class accuracy.</p>")
     sections = [intro, "<h2>Results</h2>", table_html(headers, rows),
                 img_html(figs["fig-point-errors.png"], "Per-point registered position error before and after each "
                          "calibration (mm)"),
@@ -119,11 +136,13 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
     for r in result.table():
         summary_rows.append([r["method"], r["before"]["mean_mm"], r["before"]["max_mm"], r["after"]["mean_mm"],
                              r["after"]["max_mm"], r["reduction_pct"], r["parameters_identified"],
-                             r["absolute"]["before"]["mean_mm"], r["absolute"]["after"]["mean_mm"]])
+                             r["absolute"]["before"]["mean_mm"], r["absolute"]["after"]["mean_mm"],
+                             r["before_tool_mm"], r["after_tool_mm"]])
     files: dict[str, bytes | str] = dict(figs)
     files["summary.csv"] = _csv(["method", "registered_before_mean_mm", "registered_before_max_mm",
                                  "registered_after_mean_mm", "registered_after_max_mm", "reduction_pct",
-                                 "parameters_identified", "absolute_before_mean_mm", "absolute_after_mean_mm"],
+                                 "parameters_identified", "absolute_before_mean_mm", "absolute_after_mean_mm",
+                                 "registered_tool_before_mean_mm", "registered_tool_after_mean_mm"],
                                 summary_rows)
     files["parameters.csv"] = _csv([h.replace(" ", "_") for h in p_headers], p_rows)
     point_rows = []

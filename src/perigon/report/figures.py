@@ -74,7 +74,7 @@ def parameter_errors(preset: dict[str, float], results: dict, names: list[str]) 
                 if r is None:
                     continue
                 pos = x[j] - 0.4 + width * (i + 0.5)
-                if r["status"] == "identified":
+                if r["status"] != "unidentifiable":
                     xs.append(pos)
                     vals.append(r["delta"])
                     errs.append(r["std"] or 0.0)

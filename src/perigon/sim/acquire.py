@@ -119,6 +119,15 @@ def _home(nominal: RobotModel) -> np.ndarray:
     return np.clip(np.zeros(nominal.n_joints), lim[:, 0], lim[:, 1])
 
 
+def pose_one_starts(nominal: RobotModel, targets: np.ndarray, hints: np.ndarray, has_hint: np.ndarray,
+                    seed: int = 0):
+    """IK starts (T, n) [rad] of the pose-1 targets, as the controller takes them: a target's joint hint
+    where the plan gives one, else the IK solution of the plan's first pose from the controller's
+    home (the zero joint vector clipped into the limits). Returns (starts, the first pose's IKResult)."""
+    first = nominal.ik(targets[:1], _home(nominal), seed=seed, restarts=6)
+    return np.where(has_hint[:, None], hints, first.q[0]), first
+
+
 def commanded_joints(nominal: RobotModel, targets: np.ndarray, q_start: np.ndarray, flipped: np.ndarray, *,
                      seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose-1 joints the controller commands (nominal IK from ``q_start``; the other wrist
@@ -211,8 +220,10 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
     if flipped.any() and nominal.n_joints != 6:
         raise AcquisitionError("the plan asks for a flipped wrist, defined for 6-axis arms only")
     labels = [f"set {i // 5 + 1}, station {STATIONS[stations[i]]}" for i in range(5 * n_sets)]
-    home = _home(nominal)
-    first = _ik_or_fail(nominal, targets[:1], home, labels, "the first pose", seed)
+    starts, first = pose_one_starts(nominal, targets, hints, has_hint, seed)
+    if not first.success.all():
+        raise AcquisitionError(f"{labels[0]}: the first pose is unreachable for {nominal.name} within its joint "
+                               f"limits (IK residual {first.position_error_mm[0]:.3g} mm)")
     out_q = np.zeros((n_sets, 5, 2, n))
     out_uv = np.zeros((n_sets, 5, 2, 2))
     sigma_q = world.noise.joint_rad
@@ -226,8 +237,7 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
         seq = np.arange(5 * start, 5 * stop)
         for pose in (1, 2):
             if pose == 1:
-                q0 = np.where(has_hint[sl, None], hints[sl], first)
-                q_cmd, ok, err = commanded_joints(nominal, targets[sl], q0, flipped[sl], seed=seed)
+                q_cmd, ok, err = commanded_joints(nominal, targets[sl], starts[sl], flipped[sl], seed=seed)
                 if not ok.all():
                     i = int(np.flatnonzero(~ok)[0])
                     what = "the commanded pose" + (" with the flipped wrist" if flipped[sl][i] else "")

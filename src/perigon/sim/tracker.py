@@ -1,6 +1,7 @@
-"""A simulated laser tracker (Leica AT960) measuring the flange position at spread configurations.
+"""A simulated laser tracker (Leica AT960) measuring a reflector on the flange at spread configurations.
 
-The tracker sees the realised flange position (recorded joints + the robot's repeatability noise)
+The tracker sees the realised reflector position (recorded joints + the robot's repeatability noise;
+the reflector at the world's ``tracker_tool_mm`` in the flange frame, default the flange origin)
 with isotropic Gaussian noise of sigma = (a + b * distance) / 2 per axis, where a + b * distance is
 the AT960's maximum permissible error (15 um + 6 um/m), read as 2 sigma. The tracker frame is the
 robot base frame unless ``tracker_frame`` (the tracker's pose in the base frame, 4x4) is given.
@@ -46,9 +47,10 @@ def tracker_sigma_mm(noise: NoiseSettings, p: np.ndarray) -> np.ndarray:
 
 def measure(world: World, q: np.ndarray, rng: np.random.Generator,
             tracker_frame: np.ndarray | None = None) -> TrackerPoints:
-    """Tracker readings of the flange position for recorded joints q (M, n) [rad]."""
+    """Tracker readings of the reflector position for recorded joints q (M, n) [rad]."""
     eps = world.noise.joint_rad * rng.standard_normal(q.shape)
-    p = world.robot.fk(q + eps)[:, :3, 3]
+    frames = world.robot.fk(q + eps)
+    p = frames[:, :3, 3] + frames[:, :3, :3] @ world.tracker_tool_mm
     sigma = tracker_sigma_mm(world.noise, p)
     p = p + sigma[:, None] * rng.standard_normal(p.shape)
     if tracker_frame is not None:

@@ -79,6 +79,10 @@ class World:
     laser_tilt: np.ndarray          # (2,) rad, true at t = 0
     laser_tilt_rate: np.ndarray = field(default_factory=lambda: np.zeros(2))   # rad/s
     noise: NoiseSettings = NoiseSettings()
+    #: PSD1's true offset from the table axis [mm], in the plate frame (e1, e2) at table angle 0
+    psd1_offset_mm: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    #: the tracker reflector's true offset in the flange frame [mm]
+    tracker_tool_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     # ---------------------------------------------------------------- table
     def station_angles(self) -> np.ndarray:
@@ -100,7 +104,8 @@ class World:
         ang = np.concatenate(([0.0], self.station_angles()))[station] + np.where(station > 0, repeat, 0.0)
         c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
         u = c * e1 + s * e2
-        radial = np.where((station > 0)[:, None], self.radius_mm * u, 0.0)
+        psd1 = self.psd1_offset_mm[0] * e1 + self.psd1_offset_mm[1] * e2
+        radial = np.where((station > 0)[:, None], self.radius_mm * u, psd1)
         return centers + radial, u, np.cross(axes, u), axes
 
     # ---------------------------------------------------------------- laser
@@ -181,8 +186,15 @@ def robot_errors(nominal: RobotModel, spec: str, seed: int = 0) -> RobotModel:
 def make_world(nominal: RobotModel, rig: Rig, errors: str = "paper-table1", *, seed: int = 0,
                noise: NoiseSettings = NoiseSettings(), indexing_error_deg=None,
                laser_offset_mm=(0.0, 0.0), laser_tilt_deg=(0.0, 0.0), laser_drift_deg_per_h=(0.0, 0.0),
-               placement_error_mm: float = 0.0) -> World:
-    """Build the true world. Systematic indexing errors are drawn from the seed unless given."""
+               placement_error_mm: float = 0.0, placement_tilt_deg: float = 0.0, radius_error_mm: float = 0.0,
+               psd1_offset_mm=(0.0, 0.0), tracker_tool_mm=(0.0, 0.0, 0.0)) -> World:
+    """Build the true world. Systematic indexing errors are drawn from the seed unless given.
+
+    Rig errors the user does not know of: ``placement_error_mm`` and ``placement_tilt_deg`` (sigma of
+    a random shift of each table placement's centre per axis, and of the tilt of its axis about two
+    horizontal directions), ``radius_error_mm`` (true plate radius minus rig.toml's),
+    ``psd1_offset_mm`` (PSD1 off the table axis, plate frame). ``tracker_tool_mm``: where the tracker's
+    reflector sits in the flange frame."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
     if indexing_error_deg is None:
         eps = rng.normal(0.0, noise.indexing_sigma_rad, 4)
@@ -194,9 +206,20 @@ def make_world(nominal: RobotModel, rig: Rig, errors: str = "paper-table1", *, s
     places = rig.placements
     if placement_error_mm:
         places = tuple(replace(p, center=p.center + rng.normal(0.0, placement_error_mm, 3)) for p in places)
-    return World(robot=robot_errors(nominal, errors, seed), rig=rig, placements=places, radius_mm=rig.radius_mm,
-                 indexing_error=eps,
+    if placement_tilt_deg:
+        tilted = []
+        for p in places:
+            e2 = np.cross(p.axis, p.zero_direction)
+            ta, tb = np.radians(rng.normal(0.0, placement_tilt_deg, 2))
+            axis = p.axis + ta * p.zero_direction + tb * e2
+            axis /= np.linalg.norm(axis)
+            zero = p.zero_direction - (p.zero_direction @ axis) * axis
+            tilted.append(Placement(center=p.center, axis=axis, zero_direction=zero / np.linalg.norm(zero)))
+        places = tuple(tilted)
+    return World(robot=robot_errors(nominal, errors, seed), rig=rig, placements=places,
+                 radius_mm=rig.radius_mm + float(radius_error_mm), indexing_error=eps,
                  laser_offset_mm=rig.laser_offset_mm + np.asarray(laser_offset_mm, float),
                  laser_tilt=rig.laser_tilt + np.radians(np.asarray(laser_tilt_deg, float)),
                  laser_tilt_rate=np.radians(np.asarray(laser_drift_deg_per_h, float)) / 3600.0,
-                 noise=noise)
+                 noise=noise, psd1_offset_mm=np.asarray(psd1_offset_mm, float),
+                 tracker_tool_mm=np.asarray(tracker_tool_mm, float))

@@ -1,0 +1,167 @@
+"""The table geometry: every spot lies on the PSD centre it was centred on, and those centres are
+where the rotary table puts them (the full-rig estimator of ``combined``).
+
+Each recorded pose centred its spot on one PSD; the model spot C_i (where the model's beam meets the
+PSD plane, see spots.py) must therefore coincide with that PSD's centre X_i. The centres are not
+free points: for table placement p, with the plate plane (normal n, through c0 + h n: block
+``psd_plane``) and the in-plane table frame e1' (the placement's zero direction projected into the
+plane), e2' = n x e1',
+
+* the table centre is  c = c0 + h n + s_a e1' + s_b e2'   (block ``table``: s_a, s_b [mm] and the
+  zero angle gamma [rad] of the placement, i.e. where the table really stands and how PSD2 is turned);
+* station k = A..D:    X = c + R (cos psi_k e1' + sin psi_k e2'),  psi_k = phi_k + gamma + E_k,
+  with phi the nominal station angles, R the plate radius (block ``radius``, fixed: it fixes the
+  scale) and E the cumulated indexing errors (block ``indexing``: eps_AB, eps_BC, eps_CD;
+  eps_DA = -(eps_AB + eps_BC + eps_CD), the perigon closure: the four intervals sum to 360 deg);
+* station O (PSD1):    X = c + Rot(gamma) (d_a e1' + d_b e2')  (block ``psd1``: PSD1's offset from the
+  table axis in the plate frame [mm]; the paper puts it on the axis).
+
+Residual: the two in-plane components of C_i - X_i [mm], whitened per pose by the covariance of that
+pose's spot (the robot's repeatability through the joint Jacobian, plus the PSD's reading noise; see
+`BeamSpots.spot_covariance`). This one likelihood holds everything the paper's angle constraint
+(eqs. 5-9), the radius constraint and the coincidence of repeated hits say, with each pose's noise
+counted once: the angles and distances of pec and radius are functions of the same spots, so
+stacking them beside the spots would count each measurement several times and misweight it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..rig import Rig
+from .base import ROBOT, Block, State
+from .pec import INDEXING, indexing_block
+from .radius import RADIUS
+from .spots import LASER, PLANE, BeamSpots
+
+TABLE = "table"
+PSD1 = "psd1"
+#: d E_k / d (eps_AB, eps_BC, eps_CD) for stations O, A, B, C, D
+_CUMULATIVE = np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 1, 0], [1, 1, 1]], dtype=float)
+
+
+class TableGeometry:
+    """Two whitened in-plane residuals per recorded pose [mm before whitening]."""
+
+    name = "table"
+    unit = "mm"
+
+    def __init__(self, spots: BeamSpots, rig: Rig, nominal, *, indexing_free: bool = True, radius_free: bool = False,
+                 table_free: bool = True, psd1_free: bool = True):
+        if spots.plane_mode != "placement":
+            raise ValueError("the table geometry needs spots on one plane per placement")
+        self.spots, self.rig = spots, rig
+        self.indexing_free, self.radius_free = indexing_free, radius_free
+        self.table_free, self.psd1_free = table_free, psd1_free
+        meas = spots.meas
+        self.station = meas.station.astype(int)
+        self.place = meas.placement.astype(int)
+        self.n_places = len(rig.placements)
+        phi = np.concatenate(([0.0], np.asarray(rig.angles, dtype=float)))
+        self.phi = phi[self.station]
+        self.is_o = self.station == 0
+        self.e1 = np.array([pl.e1 for pl in rig.placements])[self.place]
+        self.c0 = spots.c0
+        self.basis = np.stack((spots.ea_group[spots.group], spots.eb_group[spots.group]), axis=1)   # (M, 2, 3)
+        cov = spots.spot_covariance(nominal, rig.noise.joint_sigma_rad, rig.noise.psd_sigma_mm)
+        chol = np.linalg.cholesky(cov)
+        self.whitener = np.linalg.inv(chol)                                                   # (M, 2, 2)
+        self.m = 2 * spots.m
+
+    # ------------------------------------------------------------------ blocks
+    def blocks(self) -> list[Block]:
+        names, units = [], []
+        for p in range(self.n_places):
+            names += [f"table{p + 1}_shift_a", f"table{p + 1}_shift_b", f"table{p + 1}_zero"]
+            units += ["mm", "mm", "rad"]
+        table = Block(TABLE, names, np.zeros(3 * self.n_places), units, np.full(3 * self.n_places, self.table_free),
+                      np.tile([1.0, 1.0, 1e-3], self.n_places),
+                      "table placement: centre shift in the plate plane (along the zero direction and normal "
+                      "to it) and the zero angle of the station pattern")
+        psd1 = Block(PSD1, ["psd1_offset_a", "psd1_offset_b"], np.zeros(2), ["mm", "mm"],
+                     np.full(2, self.psd1_free), np.full(2, 0.05), "PSD1's offset from the table axis (plate frame)")
+        radius = Block(RADIUS, ["radius"], np.array([self.rig.radius_mm]), ["mm"], np.array([self.radius_free]),
+                       np.array([0.01]), "plate radius R (fixes the scale)")
+        return self.spots.blocks() + [table, psd1, radius, indexing_block(self.indexing_free)]
+
+    def sigma(self) -> np.ndarray:
+        return np.ones(self.m)
+
+    def whiten(self, rows: np.ndarray) -> np.ndarray:
+        """Rows (2M,) or (2M, k): each pose's pair times its whitening matrix."""
+        shaped = rows.reshape((self.spots.m, 2) + rows.shape[1:])
+        return np.einsum("mab,mb...->ma...", self.whitener, shaped).reshape(rows.shape)
+
+    # ------------------------------------------------------------------ evaluation
+    def _frame(self, n: np.ndarray):
+        """In-plane table axes e1', e2' (M, 3) for current normals n, with w = e1 - (e1.n) n and |w|."""
+        e1 = self.e1
+        w = e1 - np.einsum("mi,mi->m", e1, n)[:, None] * n
+        wn = np.linalg.norm(w, axis=1, keepdims=True)
+        a1 = w / wn
+        a2 = np.cross(n, a1)
+        return a1, a2, w, wn
+
+    def evaluate(self, state: State):
+        c, d_r, d_l, d_p, n = self.spots.evaluate(state)
+        spots = self.spots
+        tv = state.values[TABLE].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
+        d1 = state.values[PSD1]
+        radius = state.values[RADIUS][0]
+        eps = state.values[INDEXING]
+        pv = state.values[PLANE].reshape(-1, 3)[spots.group]
+        h = pv[:, 2]
+        a1, a2, w, wn = self._frame(n)
+        gamma = tv[:, 2]
+        psi = self.phi + gamma + _CUMULATIVE[self.station] @ eps
+        cg, sg = np.cos(gamma), np.sin(gamma)
+        cp, sp = np.cos(psi), np.sin(psi)
+        # local (e1', e2') coefficients of the station point relative to the table centre
+        la = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
+        lb = np.where(self.is_o, d1[0] * sg + d1[1] * cg, radius * sp)
+        centre = self.c0 + h[:, None] * n + tv[:, :1] * a1 + tv[:, 1:2] * a2
+        x = centre + la[:, None] * a1 + lb[:, None] * a2
+        diff = c - x
+        r = np.einsum("mai,mi->ma", self.basis, diff).reshape(-1)
+        if not state.want_jacobian:
+            return r, {}
+        proj = self.basis
+
+        def rows(d3: np.ndarray) -> np.ndarray:                        # (M, 3, k) -> (2M, k)
+            return np.einsum("mai,mik->mak", proj, d3).reshape(2 * spots.m, -1)
+
+        jac = {ROBOT: rows(d_r), LASER: rows(d_l)}
+        # plane: the spot moves (d_p) and so do the station points (through n and h)
+        dx_p = np.zeros((spots.m, 3, 3))
+        dx_p[:, :, 2] = n
+        n_raw_norm = np.linalg.norm(spots.n0_group[spots.group] + pv[:, :1] * spots.ea_group[spots.group]
+                                    + pv[:, 1:2] * spots.eb_group[spots.group], axis=1, keepdims=True)
+        coef1 = tv[:, 0] + la
+        coef2 = tv[:, 1] + lb
+        for col, e in ((0, spots.ea_group[spots.group]), (1, spots.eb_group[spots.group])):
+            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_raw_norm
+            dw = -np.einsum("mi,mi->m", self.e1, dn)[:, None] * n - np.einsum("mi,mi->m", self.e1, n)[:, None] * dn
+            da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
+            da2 = np.cross(dn, a1) + np.cross(n, da1)
+            dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
+        jac[PLANE] = spots.plane_columns(rows(d_p - dx_p), np.repeat(spots.group, 2))
+        # table block: shifts and the zero angle, per placement
+        dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
+        dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
+        dx_t = np.stack((a1, a2, dla_dg[:, None] * a1 + dlb_dg[:, None] * a2), axis=2)    # (M, 3, 3)
+        jt = -rows(dx_t)
+        table = np.zeros((2 * spots.m, 3 * self.n_places))
+        cols = 3 * np.repeat(self.place, 2)[:, None] + np.arange(3)[None, :]
+        np.put_along_axis(table, cols, jt, axis=1)
+        jac[TABLE] = table
+        # PSD1 offset (station O only)
+        o = self.is_o[:, None].astype(float)
+        dx_d = np.stack((o * (cg[:, None] * a1 + sg[:, None] * a2), o * (-sg[:, None] * a1 + cg[:, None] * a2)), axis=2)
+        jac[PSD1] = -rows(dx_d)
+        # radius (stations A..D)
+        ring = (~self.is_o)[:, None].astype(float)
+        jac[RADIUS] = -rows((ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None])
+        # indexing errors: through psi
+        dpsi = (ring * (-radius * sp[:, None] * a1 + radius * cp[:, None] * a2))        # (M, 3)
+        jac[INDEXING] = -rows(dpsi[:, :, None] * _CUMULATIVE[self.station][:, None, :])
+        return r, jac
+

@@ -1,0 +1,93 @@
+"""Predicted accuracy of a model from parameter covariances alone (no truth, no tracker needed).
+
+A model's position error at joint vector q is, to first order, e(q) = J(q) delta with J the flange
+position rows of the identification Jacobian (3, K) and delta the parameter error, whose covariance
+is the prior one before calibration and the posterior one after. Over a set of workspace
+configurations q_1..q_N, with the stacked J (3N, K):
+
+* absolute: E|e|^2 = trace(J C J^T) / N;
+* registered (a best-fit rigid registration of the measured points, as `validate` does): the
+  registration removes the part of the error field that a rigid motion can produce, G xi with
+  G_i = [I, -[p_i]x] (translation, small rotation); the error left is (I - P_G) J delta;
+* registered_tool (base frame and the measured point's offset in the flange frame fitted, what a
+  TCP teach-in absorbs): also removes R_i t for any tool offset t (the flange rotations R_i).
+
+RMS = sqrt(trace(Pi J C J^T Pi) / N) in mm, with Pi the projector of each case. The workspace is the
+configurations of a tracker file or, by default, the spread configurations the simulated tracker
+uses (`sim.tracker.sample_configurations`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import RobotModel
+
+#: configurations of the default workspace volume (and their seed)
+DEFAULT_WORKSPACE_POINTS = 200
+DEFAULT_WORKSPACE_SEED = 9
+
+
+def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POINTS,
+                      seed: int = DEFAULT_WORKSPACE_SEED) -> np.ndarray:
+    """Joint vectors (N, n) [rad] spread over the robot's working volume in front of its base."""
+    from .sim.tracker import sample_configurations
+
+    return sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
+
+
+def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarray]:
+    """(3N, K) position Jacobian with what each validation frame absorbs projected out."""
+    frames = model.fk(q)
+    p, rot = frames[:, :3, 3], frames[:, :3, :3]
+    jac = model.param_jacobian(q)[:, :3, :].reshape(-1, 5 * model.n_joints)
+    n = q.shape[0]
+    g = np.zeros((n, 3, 6))
+    g[:, :, :3] = np.eye(3)
+    centred = p - p.mean(axis=0)
+    g[:, 0, 4], g[:, 0, 5] = centred[:, 2], -centred[:, 1]
+    g[:, 1, 3], g[:, 1, 5] = -centred[:, 2], centred[:, 0]
+    g[:, 2, 3], g[:, 2, 4] = centred[:, 1], -centred[:, 0]
+    base = g.reshape(-1, 6)
+    tool = np.concatenate((base, rot.reshape(-1, 3)), axis=1)
+    out = {"absolute": jac}
+    for name, basis in (("registered", base), ("registered_tool", tool)):
+        qb, _ = np.linalg.qr(basis)
+        out[name] = jac - qb @ (qb.T @ jac)
+    return out
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted RMS position error [mm] over a workspace, per validation frame."""
+
+    absolute_mm: float
+    registered_mm: float
+    registered_tool_mm: float
+
+    def as_dict(self) -> dict[str, float]:
+        return {"absolute_mm": self.absolute_mm, "registered_mm": self.registered_mm,
+                "registered_tool_mm": self.registered_tool_mm}
+
+
+def predict(model: RobotModel, covariance: np.ndarray, q: np.ndarray, floor_mm: float = 0.0) -> Prediction:
+    """RMS position error [mm] at the configurations q (N, n) [rad] of a model whose parameter
+    error (5n vector order, mm and rad) has ``covariance`` (5n, 5n); ``floor_mm`` (RMS, e.g. the
+    robot's repeatability at the flange) is added in quadrature."""
+    jacs = _projected_jacobians(model, q)
+    n = q.shape[0]
+
+    def rms(j):
+        return float(np.sqrt(max(np.einsum("ik,kl,il->", j, covariance, j) / n, 0.0) + floor_mm ** 2))
+
+    return Prediction(rms(jacs["absolute"]), rms(jacs["registered"]), rms(jacs["registered_tool"]))
+
+
+def noise_floor_mm(model: RobotModel, q: np.ndarray, noise) -> float:
+    """RMS [mm] that a tracker validation shows even for a perfect model: the robot's repeatability
+    (``noise.joint_sigma_rad`` on every joint, through the flange position's joint Jacobian) and the
+    tracker's per-axis noise (``noise.tracker_sigma_mm``), at the configurations q."""
+    jq = model.joint_jacobian(q)[:, :3, :]
+    rep2 = noise.joint_sigma_rad ** 2 * float(np.mean(np.einsum("nik,nik->n", jq, jq)))
+    return float(np.sqrt(rep2 + 3.0 * noise.tracker_sigma_mm ** 2))
