@@ -109,17 +109,33 @@ def run(specs: list[TrialSpec], *, workers: int = 1, progress: Callable[[int, in
     return [r for rows in out for r in rows]
 
 
+def _run_chunk(specs: list[TrialSpec]) -> list[list[dict]]:
+    return [run_trial(spec) for spec in specs]
+
+
 def _run_pool(specs: list[TrialSpec], workers: int, progress) -> list[list[dict]]:
-    out: list[list[dict]] = [None] * len(specs)  # type: ignore[list-item]
+    """Trials in a process pool, in chunks, gathered in trial order.
+
+    Futures are submitted here rather than through ``pool.map``, whose generator cancels the queued
+    futures when an interrupt leaves the loop; the pool's manager thread then fails to mark those
+    cancelled futures broken once the workers are stopped (CPython 3.11 prints an InvalidStateError
+    traceback from that thread). On any exit the workers are terminated, then the pool is joined."""
+    import multiprocessing
+
+    out: list[list[dict]] = []
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
     try:
-        chunk = max(1, min(16, len(specs) // (8 * workers)))
-        for i, rows in enumerate(pool.map(run_trial, specs, chunksize=chunk)):
-            out[i] = rows
+        size = max(1, min(16, len(specs) // (8 * workers)))
+        futures = [pool.submit(_run_chunk, specs[i:i + size]) for i in range(0, len(specs), size)]
+        for fut in futures:
+            out.extend(fut.result())
             if progress:
-                progress(i + 1, len(specs))
+                progress(len(out), len(specs))
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
+        pool.shutdown(wait=False, cancel_futures=False)
+        for child in multiprocessing.active_children():
+            child.terminate()
+        pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)
     return out
