@@ -407,7 +407,7 @@ def test_broken_input_is_one_line_naming_the_file_exit_2(good, tmp_path, capsys,
             target.write_bytes(new)
         else:
             target.write_text(new)
-    before = {p.name for p in d.iterdir()}
+    before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
     code = main(_argv(case, d))
     out, err = capsys.readouterr()
     assert code == 2, (code, out, err)
@@ -426,7 +426,9 @@ def test_broken_input_is_one_line_naming_the_file_exit_2(good, tmp_path, capsys,
         assert f"row {case.row}" in line, line
     if case.column is not None:
         assert f"column '{case.column}'" in line, line
-    assert {p.name for p in d.iterdir()} == before          # no output file, no temporary left
+    # byte-identical: no output file, no temporary or lock left, no input touched
+    assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["session"]
 
 
 # ---------------------------------------------------------------------------------------------- distance

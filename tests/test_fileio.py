@@ -127,6 +127,21 @@ def test_a_second_process_cannot_take_the_lock_until_the_first_releases_it(tmp_p
     assert list(tmp_path.iterdir()) == []   # the lock file is gone with the lock
 
 
+def test_two_names_of_one_output_share_one_lock(tmp_path, monkeypatch):
+    real = tmp_path / "real"
+    real.mkdir()
+    (tmp_path / "link").symlink_to(real)
+    lock = fileio.lock_output(tmp_path / "link" / "model.toml")
+    try:
+        with pytest.raises(InputError, match="another perigon process"):
+            fileio.lock_output(real / "model.toml")
+        monkeypatch.chdir(real)
+        with pytest.raises(InputError, match="another perigon process"):
+            fileio.lock_output("model.toml")
+    finally:
+        lock.release()
+
+
 def test_the_lock_makes_missing_parent_folders_and_removes_them_if_nothing_was_written(tmp_path):
     out = tmp_path / "a" / "b" / "model.toml"
     lock = fileio.lock_output(out)

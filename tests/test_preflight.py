@@ -113,3 +113,22 @@ def test_outputs_that_are_fifos_folders_or_under_a_file_are_refused(sim, tmp_pat
     refused(capsys, ["simulate", "--out", str(sim / "rig.toml"), "--sets", "1"], tmp_path, "is a file")
     refused(capsys, ["export", "er3b-c30", "--format", "json", "--out", str(sim / "rig.toml" / "x.json")], tmp_path,
             "is not a folder")
+
+
+def test_a_rig_naming_another_robot_than_robot_is_refused(sim, tmp_path, capsys):
+    """Issue 17: simulate and plan silently used --robot (or its default) with a rig set up for another."""
+    rig = tmp_path / "irb-rig.toml"
+    rig.write_text((sim / "rig.toml").read_text().replace('robot = "er3b-c30"', 'robot = "abb-irb120"'))
+    refused(capsys, ["simulate", "--rig", str(rig), "--out", str(tmp_path / "s"), "--sets", "1"], tmp_path,
+            f"{rig}: names robot 'abb-irb120', but --robot is 'er3b-c30'")
+    refused(capsys, ["plan", "--robot", "er3b-c30", "--rig", str(rig), "--out", str(tmp_path / "p.toml")], tmp_path,
+            "names robot 'abb-irb120'")
+    # a robot file that is the same robot passes; one that is another robot is named with the difference
+    same = tmp_path / "mine.toml"
+    same.write_bytes((sim / "nominal.toml").read_bytes())
+    rig.write_text((sim / "rig.toml").read_text().replace('robot = "er3b-c30"', 'robot = "mine.toml"'))
+    assert main(["simulate", "--rig", str(rig), "--out", str(tmp_path / "s"), "--sets", "1",
+                 "--tracker-points", "3"]) == 0
+    capsys.readouterr()
+    refused(capsys, ["simulate", "--rig", str(rig), "--robot", "ur5e", "--out", str(tmp_path / "u"), "--sets", "1"],
+            tmp_path, "names robot 'mine.toml' (ER3B-C30), which is not --robot 'ur5e' (UR5e)")

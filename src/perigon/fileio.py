@@ -370,7 +370,9 @@ def lock_output(out: str | Path) -> OutputLock:
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"cannot create the folder {parent}: {exc.strerror}", path=str(out)) from None
-    lock_file = _lock_path(out)
+    # one lock per file, however it is named (a symbolic link, "." or "../x" included)
+    real = Path(os.path.realpath(out))
+    lock_file = _lock_path(real) if real.name else _lock_path(out)
     try:
         return _take_lock(out, lock_file, missing)
     except BaseException:
