@@ -1,21 +1,30 @@
-"""Timings of perigon's batch kinematics, against Pinocchio and the Robotics Toolbox where installed.
+"""Timings of perigon's kinematics against Pinocchio and the Robotics Toolbox, each on its fast path.
 
 Run:  python benchmarks/bench_kinematics.py [--quick]
-Peers (optional): pip install 'perigon[bench]'   (pin, roboticstoolbox-python)
+Peers (optional), in their own venv outside the repository (pybotics' numpy < 2 conflicts with
+them, see README "Speed"):  python3 -m venv /work/venvs/pin && /work/venvs/pin/bin/pip install -e .
+pin roboticstoolbox-python  and run this script with /work/venvs/pin/bin/python.
 
-Prints microseconds per joint configuration (best of several repeats) for the ER3B-C30 of the
-paper's Table 3:
+Prints microseconds per joint configuration for the ER3B-C30 of the paper's Table 3 (standard DH),
+every figure the best of 5 repeats (each repeat long enough to average out timer and call noise;
+the machine's load average is printed: timings taken while other work runs are noisy):
 
-* forward kinematics, flange 4x4 pose, N = 1, 1 000, 100 000 configurations;
-* the identification (parameter) Jacobian, N = 10 000 (no peer computes it);
-* the geometric joint Jacobian, N = 10 000, where a peer offers the same quantity.
+* one pose: FK (flange 4x4) and IK (flange pose from 0.1 rad away; median over 200 targets);
+* forward kinematics, N = 1 000 and 100 000 configurations;
+* the identification Jacobian, N = 50 and 10 000: perigon's (N, 6, 30) DH + Hayati columns, and
+  Pinocchio's ``computeFrameKinematicRegressor``, which computes the identification Jacobian with
+  respect to the 6 placement errors of every joint (N, 6, 36; perigon's columns lie in its span,
+  checked below);
+* the geometric joint Jacobian, N = 10 000.
 
 Each peer is built as the same chain and checked against perigon (positions to 1e-6 mm, rotations
 and Jacobians to 1e-9 relative) before it is timed; a peer that disagrees is reported, not timed.
-Pinocchio's Python API has no batch call, so it is timed as a Python loop over its C++ calls (its
-documented use), with and without building the flange 4x4 matrix; the Robotics Toolbox's
-``ETS.eval(q)`` takes the whole (N, n) batch in one C call. "ratio" is perigon's time for the same
-group and N divided by the peer's (below 1: perigon is faster).
+Pinocchio's Python API has no batch call, so it runs as a Python loop over its C++ calls (its
+documented use); its fast path is ``forwardKinematics`` alone (joint placements, no flange
+matrix), and for the flange 4x4 ``forwardKinematics`` + ``updateFramePlacement(...).homogeneous``.
+The Robotics Toolbox's ``ETS.eval(q)`` takes the whole (N, n) batch in one C call. "ratio" is
+perigon's time for the same group and N divided by the peer's (below 1: perigon is faster). The
+targets of issue 16 and their verdicts close the output.
 """
 from __future__ import annotations
 
@@ -29,6 +38,7 @@ from typing import Callable
 
 import numpy as np
 
+from perigon import blas
 from perigon import kinematics as kin
 from perigon.model import load_robot
 
@@ -40,13 +50,8 @@ SEED = 12345
 # timing
 
 
-def per_config_us(fn: Callable[[], object], n_configs: int, min_time: float = 0.2,
-                  repeats: int = 5) -> float:
-    """Best-of-``repeats`` time of ``fn`` in microseconds per configuration.
-
-    Each repeat runs ``fn`` enough times to last about ``min_time`` seconds (like timeit's
-    autorange), so that call overhead of a single tiny call is averaged, not lost in timer noise.
-    """
+def _loops_for(fn: Callable[[], object], min_time: float) -> int:
+    """How many calls of ``fn`` last about ``min_time`` seconds (like timeit's autorange)."""
     fn()                                                   # warm up (caches, lazy initialisation)
     loops = 1
     while True:
@@ -55,15 +60,26 @@ def per_config_us(fn: Callable[[], object], n_configs: int, min_time: float = 0.
             fn()
         elapsed = time.perf_counter() - t0
         if elapsed >= min_time or loops >= 1 << 20:
-            break
+            return loops
         loops *= 2 if elapsed == 0 else max(2, min(10, int(min_time / elapsed) + 1))
-    best = elapsed / loops
-    for _ in range(repeats - 1):
-        t0 = time.perf_counter()
-        for _ in range(loops):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / loops)
-    return best / n_configs * 1e6
+
+
+def time_interleaved(entries: list[tuple[Callable[[], object], int]], min_time: float = 0.2,
+                     repeats: int = 5) -> list[float]:
+    """Best-of-``repeats`` microseconds per configuration for each (fn, N) entry.
+
+    The entries of one comparison are timed in turns (perigon, peer, perigon, peer, ...), so that a
+    change of the machine's load during the run affects them alike and their ratio stays fair.
+    """
+    loops = [_loops_for(fn, min_time) for fn, _ in entries]
+    best = [float("inf")] * len(entries)
+    for _ in range(repeats):
+        for i, (fn, _) in enumerate(entries):
+            t0 = time.perf_counter()
+            for _ in range(loops[i]):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - t0) / loops[i])
+    return [b / n * 1e6 for b, (_, n) in zip(best, entries)]
 
 
 @dataclass
@@ -72,8 +88,20 @@ class Row:
     operation: str
     n: int
     implementation: str
-    us: float | None          # None: not timed
+    us: float | None          # None: not timed (or, before `measure`, not yet)
     note: str = ""
+    fn: Callable[[], object] | None = None      # what is timed
+
+
+def measure(rows: list[Row], min_time: float) -> None:
+    """Time every row that has a function, the rows of one group and N in turns."""
+    groups: dict[tuple[str, int], list[Row]] = {}
+    for r in rows:
+        if r.fn is not None:
+            groups.setdefault((r.group, r.n), []).append(r)
+    for members in groups.values():
+        for r, us in zip(members, time_interleaved([(r.fn, r.n) for r in members], min_time)):
+            r.us = us
 
 
 # ----------------------------------------------------------------------------------------------
@@ -114,25 +142,44 @@ class PinocchioPeer:
             placement = previous * pin.SE3(rz3(theta), np.zeros(3))
             parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{j + 1}")
             previous = pin.SE3(rx3(alpha) @ ry3(beta), np.array([a, 0.0, d]))
-        self.flange_placement = previous
-        self.frame_id = model.addFrame(pin.Frame("flange", parent, previous, pin.FrameType.OP_FRAME))
+        try:                                              # pin >= 3: (name, joint, placement, type)
+            frame = pin.Frame("flange", parent, previous, pin.FrameType.OP_FRAME)
+        except TypeError:                                 # pin 2.x also wants the parent frame
+            frame = pin.Frame("flange", parent, 0, previous, pin.FrameType.OP_FRAME)
+        self.frame_id = model.addFrame(frame)
         self.last_joint = parent
         self.model, self.data = model, model.createData()
 
     def fk_placements(self, q: np.ndarray) -> None:
-        """forwardKinematics only: joint placements in data.oMi, no flange matrix built."""
+        """forwardKinematics only: joint placements in data.oMi, no flange matrix built (fast path)."""
         pin, model, data = self.pin, self.model, self.data
         for qi in q:
             pin.forwardKinematics(model, data, qi)
 
     def fk_matrices(self, q: np.ndarray) -> np.ndarray:
-        """forwardKinematics + flange placement as 4x4 matrices into an (N, 4, 4) array."""
-        pin, model, data = self.pin, self.model, self.data
+        """forwardKinematics + the flange frame's placement as 4x4 matrices into an (N, 4, 4) array."""
+        pin, model, data, fid = self.pin, self.model, self.data, self.frame_id
+        fk, place = pin.forwardKinematics, pin.updateFramePlacement
         out = np.empty((q.shape[0], 4, 4))
-        flange, last = self.flange_placement, self.last_joint
         for i, qi in enumerate(q):
-            pin.forwardKinematics(model, data, qi)
-            out[i] = (data.oMi[last] * flange).homogeneous
+            fk(model, data, qi)
+            out[i] = place(model, data, fid).homogeneous
+        return out
+
+    def fk_one(self, q: np.ndarray) -> np.ndarray:
+        pin = self.pin
+        pin.forwardKinematics(self.model, self.data, q)
+        return pin.updateFramePlacement(self.model, self.data, self.frame_id).homogeneous
+
+    def regressor(self, q: np.ndarray) -> np.ndarray:
+        """forwardKinematics + computeFrameKinematicRegressor (flange, LOCAL_WORLD_ALIGNED): the
+        identification Jacobian w.r.t. every joint placement's 6 errors, into an (N, 6, 6n) array."""
+        pin, model, data, fid = self.pin, self.model, self.data, self.frame_id
+        fk, reg, ref = pin.forwardKinematics, pin.computeFrameKinematicRegressor, pin.LOCAL_WORLD_ALIGNED
+        out = np.empty((q.shape[0], 6, 6 * model.njoints - 6))
+        for i, qi in enumerate(q):
+            fk(model, data, qi)
+            out[i] = reg(model, data, fid, ref)
         return out
 
     def joint_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -160,6 +207,9 @@ class RtbPeer:
 
     def fk_matrices(self, q: np.ndarray) -> np.ndarray:
         return self.ets.eval(q)                            # (N, 4, 4), one C call for the batch
+
+    def fk_one(self, q: np.ndarray) -> np.ndarray:
+        return self.ets.eval(q)
 
     def joint_jacobian(self, q: np.ndarray) -> np.ndarray:
         ets = self.ets
@@ -195,16 +245,43 @@ def jac_disagreement(j_peer: np.ndarray, j_ref: np.ndarray) -> str | None:
 # ----------------------------------------------------------------------------------------------
 
 
+def regressor_disagreement(reg: np.ndarray, j_ref: np.ndarray, n: int) -> str | None:
+    """Pinocchio's column for a turn of joint j's placement about its own z axis is perigon's theta_j
+    column (the offset theta_j sits in that placement, just before the joint turns)."""
+    theta = j_ref[:, :, kin.THETA * n:(kin.THETA + 1) * n]
+    theirs = reg[:, :, 5::6][:, :, :n]
+    err = np.abs(theirs - theta).max() / np.abs(theta).max()
+    return f"DISAGREES with perigon's theta columns (relative {err:.2e})" if err > 1e-9 else None
+
+
+def ik_one_pose_us(model, q_all: np.ndarray, count: int, repeats: int = 3) -> tuple[float, float, float]:
+    """Median, mean [us] and mean iterations of `inverse` for one pose, over ``count`` targets
+    reached from 0.1 rad away (each target's time the best of ``repeats``)."""
+    rng = np.random.default_rng(SEED + 1)
+    q_true = q_all[:count] * 0.8
+    target = kin.forward("dh", model.params, q_true)
+    q0 = q_true + rng.normal(0.0, 0.1, q_true.shape)
+    times, iterations = np.full(count, np.inf), np.zeros(count)
+    for _ in range(repeats):
+        for i in range(count):
+            t0 = time.perf_counter()
+            res = kin.inverse("dh", model.params, target[i], q0[i], model.limits)
+            times[i] = min(times[i], time.perf_counter() - t0)
+            iterations[i] = res.iterations
+    return float(np.median(times) * 1e6), float(times.mean() * 1e6), float(iterations.mean())
+
+
 def run(quick: bool = False) -> list[Row]:
     model = load_robot(ROBOT)
     params = model.params
+    n = model.n_joints
     rng = np.random.default_rng(SEED)
     lim = model.finite_limits()
-    fk_sizes = (1, 1_000, 10_000) if quick else (1, 1_000, 100_000)
-    jac_n = 1_000 if quick else 10_000
+    fk_sizes = (1_000, 10_000) if quick else (1_000, 100_000)
+    pj_sizes = (50, 1_000) if quick else (50, 10_000)
+    jj_n = 1_000 if quick else 10_000
     min_time = 0.02 if quick else 0.2
-    q_all = rng.uniform(lim[:, 0], lim[:, 1], (max(fk_sizes), model.n_joints))
-    q_jac = q_all[:jac_n]
+    q_all = rng.uniform(lim[:, 0], lim[:, 1], (max(fk_sizes), n))
 
     peers = {}
     for cls in (PinocchioPeer, RtbPeer):
@@ -215,88 +292,136 @@ def run(quick: bool = False) -> list[Row]:
     q_check = q_all[:200]
     t_ref = kin.forward("dh", params, q_check)
     j_ref = kin.joint_jacobian("dh", params, q_check)
+    p_ref = kin.param_jacobian("dh", params, q_check)
     for name, (peer, reason) in list(peers.items()):
         if peer is None:
             continue
         problem = fk_disagreement(peer.fk_matrices(q_check), t_ref)
-        if problem is None and hasattr(peer, "fk_placements"):
-            peer.fk_placements(q_check[:1])
-            last = peer.data.oMi[peer.last_joint] * peer.flange_placement
-            problem = fk_disagreement(last.homogeneous[None], t_ref[:1])
-        jac_problem = jac_disagreement(peer.joint_jacobian(q_check), j_ref)
+        if problem is None:
+            problem = fk_disagreement(peer.fk_one(q_check[0]).reshape(1, 4, 4), t_ref[:1])
         peers[name] = (peer, problem)
-        peer.jacobian_problem = jac_problem
+        peer.jacobian_problem = jac_disagreement(peer.joint_jacobian(q_check), j_ref)
+        if hasattr(peer, "regressor"):
+            peer.regressor_problem = regressor_disagreement(peer.regressor(q_check), p_ref, n)
+
+    def usable(name: str, attr: str | None = None):
+        peer, reason = peers[name]
+        problem = reason or (getattr(peer, attr, None) if peer is not None and attr else None)
+        return (None, problem) if peer is None or problem else (peer, None)
 
     rows: list[Row] = []
-    for n in fk_sizes:
-        q = q_all[:n]
-        rows.append(Row("FK", "FK (flange 4x4)", n, "perigon forward",
-                        per_config_us(lambda: kin.forward("dh", params, q), n, min_time)))
-        pin_peer, pin_reason = peers["pinocchio"]
-        if pin_peer is None or pin_reason:
-            rows.append(Row("FK", "FK (flange 4x4)", n, "pinocchio", None, pin_reason))
-        else:
-            rows.append(Row("FK", "FK (joint placements only)", n, "pinocchio forwardKinematics loop",
-                            per_config_us(lambda: pin_peer.fk_placements(q), n, min_time)))
-            rows.append(Row("FK", "FK (flange 4x4)", n, "pinocchio forwardKinematics + 4x4 loop",
-                            per_config_us(lambda: pin_peer.fk_matrices(q), n, min_time)))
-        rtb_peer, rtb_reason = peers["roboticstoolbox"]
-        if rtb_peer is None or rtb_reason:
-            rows.append(Row("FK", "FK (flange 4x4)", n, "roboticstoolbox", None, rtb_reason))
-        else:
-            rows.append(Row("FK", "FK (flange 4x4)", n, "roboticstoolbox ETS.eval (C, batch)",
-                            per_config_us(lambda: rtb_peer.fk_matrices(q), n, min_time)))
+    # one pose
+    q1 = q_all[0]
+    rows.append(Row("FK1", "FK one pose (flange 4x4)", 1, "perigon forward_single",
+                    None, fn=lambda: kin.forward_single("dh", params, q1)))
+    pin_peer, why = usable("pinocchio")
+    if pin_peer is None:
+        rows.append(Row("FK1", "FK one pose (flange 4x4)", 1, "pinocchio", None, why))
+    else:
+        rows.append(Row("FK1", "FK one pose (placements only)", 1, "pinocchio forwardKinematics",
+                        None, fn=lambda: pin_peer.fk_placements(q_all[:1])))
+        rows.append(Row("FK1", "FK one pose (flange 4x4)", 1, "pinocchio FK + updateFramePlacement",
+                        None, fn=lambda: pin_peer.fk_one(q1)))
+    rtb_peer, why = usable("roboticstoolbox")
+    if rtb_peer is None:
+        rows.append(Row("FK1", "FK one pose (flange 4x4)", 1, "roboticstoolbox", None, why))
+    else:
+        rows.append(Row("FK1", "FK one pose (flange 4x4)", 1, "roboticstoolbox ETS.eval",
+                        None, fn=lambda: rtb_peer.fk_one(q1)))
+    ik_count = 40 if quick else 200
+    ik_median, ik_mean, ik_iter = ik_one_pose_us(model, q_all, ik_count)
+    rows.append(Row("IK1", "IK one pose (median)", 1, "perigon inverse", ik_median,
+                    f"{ik_count} targets from 0.1 rad away: mean {ik_mean:.0f} us, {ik_iter:.1f} iterations"))
 
-    rows.append(Row("PJ", "parameter Jacobian 6x30", jac_n, "perigon param_jacobian",
-                    per_config_us(lambda: kin.param_jacobian("dh", params, q_jac), jac_n, min_time),
-                    "no peer computes it"))
-    rows.append(Row("JJ", "joint Jacobian 6x6", jac_n, "perigon joint_jacobian",
-                    per_config_us(lambda: kin.joint_jacobian("dh", params, q_jac), jac_n, min_time)))
+    # batches
+    for big_n in fk_sizes:
+        q = q_all[:big_n]
+        rows.append(Row("FK", "FK (flange 4x4)", big_n, "perigon forward",
+                        None, fn=lambda q=q: kin.forward("dh", params, q)))
+        if pin_peer is not None:
+            rows.append(Row("FK", "FK (joint placements only)", big_n, "pinocchio forwardKinematics loop",
+                            None, fn=lambda q=q: pin_peer.fk_placements(q)))
+            rows.append(Row("FK", "FK (flange 4x4)", big_n, "pinocchio FK + updateFramePlacement loop",
+                            None, fn=lambda q=q: pin_peer.fk_matrices(q)))
+        if rtb_peer is not None:
+            rows.append(Row("FK", "FK (flange 4x4)", big_n, "roboticstoolbox ETS.eval (C, batch)",
+                            None, fn=lambda q=q: rtb_peer.fk_matrices(q)))
+    reg_peer, reg_why = usable("pinocchio", "regressor_problem")
+    for big_n in pj_sizes:
+        q = q_all[:big_n]
+        rows.append(Row("PJ", "identification Jacobian", big_n, "perigon param_jacobian (6x30)",
+                        None, fn=lambda q=q: kin.param_jacobian("dh", params, q)))
+        if reg_peer is None:
+            rows.append(Row("PJ", "identification Jacobian", big_n, "pinocchio", None, reg_why))
+        else:
+            rows.append(Row("PJ", "identification Jacobian", big_n, "pinocchio FK + KinematicRegressor (6x36)",
+                            None, fn=lambda q=q: reg_peer.regressor(q)))
+    q_jac = q_all[:jj_n]
+    rows.append(Row("JJ", "joint Jacobian 6x6", jj_n, "perigon joint_jacobian",
+                    None, fn=lambda: kin.joint_jacobian("dh", params, q_jac)))
     for name, label in (("pinocchio", "pinocchio computeFrameJacobian loop"),
                         ("roboticstoolbox", "roboticstoolbox ETS.jacob0 loop")):
-        peer, reason = peers[name]
-        problem = reason or (getattr(peer, "jacobian_problem", None) if peer else None)
-        if peer is None or problem:
-            rows.append(Row("JJ", "joint Jacobian 6x6", jac_n, name, None, problem))
+        peer, problem = usable(name, "jacobian_problem")
+        if peer is None:
+            rows.append(Row("JJ", "joint Jacobian 6x6", jj_n, name, None, problem))
         else:
-            rows.append(Row("JJ", "joint Jacobian 6x6", jac_n, label,
-                            per_config_us(lambda: peer.joint_jacobian(q_jac), jac_n, min_time)))
+            rows.append(Row("JJ", "joint Jacobian 6x6", jj_n, label,
+                            None, fn=lambda peer=peer: peer.joint_jacobian(q_jac)))
+    measure(rows, min_time)
     run.peers = peers
     return rows
 
 
 def format_rows(rows: list[Row]) -> str:
     perigon_us = {(r.group, r.n): r.us for r in rows if r.implementation.startswith("perigon")}
-    header = f"{'operation':<27} {'N':>7}  {'implementation':<40} {'us/config':>10} {'ratio':>7}  note"
+    header = f"{'operation':<30} {'N':>7}  {'implementation':<42} {'us/config':>10} {'ratio':>7}  note"
     lines = [header, "-" * len(header)]
     for r in rows:
         us = "-" if r.us is None else f"{r.us:.3f}"
         ratio = ""
         if r.us is not None and not r.implementation.startswith("perigon") and perigon_us.get((r.group, r.n)):
             ratio = f"{perigon_us[(r.group, r.n)] / r.us:.2f}"
-        lines.append(f"{r.operation:<27} {r.n:>7}  {r.implementation:<40} {us:>10} {ratio:>7}  {r.note}"
+        lines.append(f"{r.operation:<30} {r.n:>7}  {r.implementation:<42} {us:>10} {ratio:>7}  {r.note}"
                      .rstrip())
     return "\n".join(lines)
 
 
+def _find(rows: list[Row], group: str, n: int, prefix: str) -> float | None:
+    for r in rows:
+        if r.group == group and r.n == n and r.implementation.startswith(prefix) and r.us is not None:
+            return r.us
+    return None
+
+
 def targets(rows: list[Row], quick: bool) -> list[str]:
+    """Issue 16's targets, each with its verdict from this run's numbers."""
     out = []
+
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "MISSED"
+
+    fk1 = _find(rows, "FK1", 1, "perigon")
+    out.append(f"target one-pose FK <= 5 us: {fk1:.2f} us -> {verdict(fk1 <= 5.0)}")
+    ik1 = _find(rows, "IK1", 1, "perigon")
+    out.append(f"target one-pose IK <= 200 us: median {ik1:.0f} us -> {verdict(ik1 <= 200.0)}")
     n_fk = max(r.n for r in rows if r.group == "FK")
-    mine = next(r.us for r in rows if r.implementation == "perigon forward" and r.n == n_fk)
-    pin = [r.us for r in rows if r.group == "FK" and r.n == n_fk and r.us is not None
-           and r.implementation.startswith("pinocchio")]
-    if pin:
-        fastest = min(pin)
-        verdict = "met" if mine <= fastest else "MISSED"
-        out.append(f"target FK N={n_fk}: perigon <= 1.0 x Pinocchio (fastest variant, no 4x4): "
-                   f"{mine / fastest:.2f} x -> {verdict}")
+    mine = _find(rows, "FK", n_fk, "perigon")
+    out.append(f"target FK N={n_fk} <= 0.10 us/config: {mine:.3f} us -> {verdict(mine <= 0.10)}")
+    pin_fk = _find(rows, "FK", n_fk, "pinocchio forwardKinematics")
+    if pin_fk is None:
+        out.append(f"target FK N={n_fk} <= 0.5 x Pinocchio FK-only: not measured (pinocchio not available)")
     else:
-        out.append(f"target FK N={n_fk} vs Pinocchio: not measured (pinocchio not available)")
-    pj = next(r for r in rows if r.implementation == "perigon param_jacobian")
-    verdict = "met" if pj.us <= 10.0 else "MISSED"
-    out.append(f"target parameter Jacobian N={pj.n}: <= 10 us/config: {pj.us:.3f} us -> {verdict}")
+        out.append(f"target FK N={n_fk} <= 0.5 x Pinocchio FK-only: {mine / pin_fk:.2f} x -> "
+                   f"{verdict(mine <= 0.5 * pin_fk)}")
+    for big_n in sorted({r.n for r in rows if r.group == "PJ"}):
+        ours, theirs = _find(rows, "PJ", big_n, "perigon"), _find(rows, "PJ", big_n, "pinocchio")
+        if theirs is None:
+            out.append(f"target identification Jacobian N={big_n} <= 1.0 x Pinocchio's regressor: not measured")
+        else:
+            out.append(f"target identification Jacobian N={big_n} <= 1.0 x Pinocchio's regressor: "
+                       f"{ours / theirs:.2f} x -> {verdict(ours <= theirs)}")
     if quick:
-        out.append("(--quick: smaller N than the targets are stated for)")
+        out.append("(--quick: smaller N and shorter timings than the targets are stated for)")
     return out
 
 
@@ -304,12 +429,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (smoke test)")
     args = parser.parse_args(argv)
-    rows = run(quick=args.quick)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    with blas.limit(1):                 # as perigon's solver runs; BLAS threads only add noise here
+        rows = run(quick=args.quick)
     versions = [f"numpy {np.__version__}"]
     for name, (peer, reason) in run.peers.items():
         versions.append(f"{name} {peer.version}" if peer is not None else f"{name}: {reason}")
-    print(f"perigon kinematics benchmark: {ROBOT}, standard DH, seed {SEED}")
-    print(f"python {platform.python_version()}, {', '.join(versions)}, {os.cpu_count()} CPU(s)")
+    print(f"perigon kinematics benchmark: {ROBOT}, standard DH, seed {SEED}; best of 5 repeats per figure")
+    print(f"python {platform.python_version()}, {', '.join(versions)}, {os.cpu_count()} CPU(s), "
+          f"load average {load:.2f} at the start, one BLAS thread")
     print()
     print(format_rows(rows))
     print()

@@ -417,9 +417,10 @@ def test_jacobian_blocks_agree_with_one_block(convention, monkeypatch):
     pj, jj = kin.param_jacobian(convention, params, q), kin.joint_jacobian(convention, params, q)
     frames = kin.chain_frames(convention, params, q)
     monkeypatch.setattr(kin, "JAC_BLOCK", 5)
-    np.testing.assert_array_equal(kin.param_jacobian(convention, params, q), pj)
-    np.testing.assert_array_equal(kin.param_jacobian(convention, params, q, frames), pj)
-    np.testing.assert_array_equal(kin.joint_jacobian(convention, params, q, frames), jj)
+    # small blocks take cos/sin from libm, the whole batch from the half-angle tangent: 1 ulp apart
+    np.testing.assert_allclose(kin.param_jacobian(convention, params, q), pj, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.param_jacobian(convention, params, q, frames), pj, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.joint_jacobian(convention, params, q, frames), jj, rtol=0, atol=1e-12)
     assert kin.param_jacobian(convention, params, np.zeros((0, 6))).shape == (0, 6, 30)
     with pytest.raises(ValueError, match="frames must have shape"):
         kin.param_jacobian(convention, params, q, frames[..., :3])

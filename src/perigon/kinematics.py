@@ -40,7 +40,7 @@ JAC_BLOCK = 512
 
 #: below this many angles per block, cos and sin come straight from libm (np.cos, np.sin): the
 #: half-angle route (see `_joint_rotors`) costs more NumPy calls than it saves
-EXACT_TRIG_MAX = 4096
+EXACT_TRIG_MAX = 128
 
 #: parameter tables whose constants `_chain` keeps (a calibration makes a new table per step)
 CHAIN_CACHE_SIZE = 64
@@ -69,6 +69,9 @@ class _Chain:
     neg_half_theta: np.ndarray       # (n, 1) -theta / 2 [rad]
     factors: np.ndarray              # (n, 4, 4)
     joints: tuple                    # per joint (theta, a, d, plain, ca, sa, Rx(alpha)Ry(beta) entries)
+    screw_links: np.ndarray          # (5, n) link whose frame holds each parameter's screw axis
+    screw_columns: np.ndarray        # (5, n) and the column (x, y, z) of that frame; link n + 1: none
+    lever_links: np.ndarray          # (5, n) link whose origin the screw axis passes through
 
 
 def _build_chain(convention: str, params: np.ndarray) -> _Chain:
@@ -89,7 +92,20 @@ def _build_chain(convention: str, params: np.ndarray) -> _Chain:
                        rf[0][0], rf[1][0], rf[2][0], rf[0][2], rf[1][2], rf[2][2]))
     factors.setflags(write=False)
     theta = params[:, THETA:THETA + 1]
-    return _Chain(convention, params.shape[0], params, -theta, -0.5 * theta, factors, tuple(joints))
+    n = params.shape[0]
+    j = np.arange(n)
+    none = np.full(n, n + 1)                       # the all-zero frame after the last link
+    if convention == "dh":   # alpha: x_j (through o_j), theta: z_{j-1} (o_{j-1}), beta: y_j (o_j)
+        links = (none, j + 1, none, j, j + 1)
+        columns = (0, 0, 0, 2, 1)
+        levers = (j + 1, j + 1, j + 1, j, j + 1)
+    else:                    # alpha: x_{j-1} (o_{j-1}), theta: z_j (o_j), beta: computed
+        links = (none, j, none, j + 1, none)
+        columns = (0, 0, 0, 2, 0)
+        levers = (j + 1, j, j + 1, j + 1, j + 1)
+    screw_columns = np.array([np.full(n, c) for c in columns])
+    return _Chain(convention, n, params, -theta, -0.5 * theta, factors, tuple(joints),
+                  np.array(links), screw_columns, np.array(levers))
 
 
 _CHAINS: dict[tuple, _Chain] = {}
@@ -193,6 +209,7 @@ def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
 _IDENTITY34 = np.eye(3, 4)
 
 
+
 def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
     n, big_n = chain.n, q.shape[0]
     out = np.empty((big_n, 4, 4))
@@ -236,10 +253,33 @@ def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
     in world coordinates: what the joint Jacobian needs. Raises ValueError on an infinite angle.
     """
     cos, sin = math.cos, math.sin
-    r00 = r11 = r22 = 1.0
-    r01 = r02 = r10 = r12 = r20 = r21 = px = py = pz = 0.0
+    joints = chain.joints
+    theta, a, d, plain, ca, sa = joints[0][:6]
+    if not plain:                                  # start from the identity
+        r00 = r11 = r22 = 1.0
+        r01 = r02 = r10 = r12 = r20 = r21 = px = py = pz = 0.0
+    elif chain.convention == "dh":                 # T_1 = Rz(phi) Tz(d) Tx(a) Rx(alpha), written out
+        if axes is not None:
+            axes.append((0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+        f = q[0] + theta
+        c = cos(f)
+        s = sin(f)
+        r00, r01, r02, px = c, -ca * s, sa * s, a * c
+        r10, r11, r12, py = s, ca * c, -sa * c, a * s
+        r20, r21, r22, pz = 0.0, sa, ca, d
+        joints, q = joints[1:], q[1:]
+    else:                                          # T_1 = Rx(alpha) Tx(a) Rz(phi) Tz(d)
+        f = q[0] + theta
+        c = cos(f)
+        s = sin(f)
+        r00, r01, r02, px = c, -s, 0.0, a
+        r10, r11, r12, py = ca * s, ca * c, -sa, -d * sa
+        r20, r21, r22, pz = sa * s, sa * c, ca, d * ca
+        if axes is not None:
+            axes.append((r02, r12, r22, px, py, pz))
+        joints, q = joints[1:], q[1:]
     if chain.convention == "dh":
-        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(chain.joints, q):
+        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(joints, q):
             if axes is not None:
                 axes.append((r02, r12, r22, px, py, pz))
             f = qj + theta
@@ -266,7 +306,7 @@ def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
                 r20, r21, r22 = (k00 * u0z + k10 * u1z + k20 * r22, ca * u1z + sa * r22,
                                  k02 * u0z + k12 * u1z + k22 * r22)
     else:
-        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(chain.joints, q):
+        for (theta, a, d, plain, ca, sa, k00, k10, k20, k02, k12, k22), qj in zip(joints, q):
             px += a * r00                          # Tx(a) after Rx(alpha), which keeps column 0
             py += a * r10
             pz += a * r20
@@ -370,60 +410,53 @@ def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
 
 
 def _frame_blocks(chain: _Chain, q: np.ndarray, frames: np.ndarray | None):
-    """(slice, SoA frames of that block) over blocks of `JAC_BLOCK` configurations: a block's
-    temporaries stay in cache and only the result goes out to memory."""
+    """(slice, SoA frames of that block, (n + 2, 3, 4, m), the last all zero) over blocks of
+    `JAC_BLOCK` configurations: a block's temporaries stay in cache and only the result goes out
+    to memory."""
     big_n = q.shape[0]
     if frames is not None:
         frames = np.asarray(frames, dtype=float)
         if frames.shape != (chain.n + 1, 3, 4, big_n):
             raise ValueError(f"frames must have shape {(chain.n + 1, 3, 4, big_n)}, got {frames.shape}")
+    size = min(JAC_BLOCK, big_n)
+    buf = np.empty((chain.n + 2, 3, 4, size))
+    buf[-1] = 0.0
     for start in range(0, max(big_n, 1), JAC_BLOCK):
         sl = slice(start, min(start + JAC_BLOCK, big_n))
+        f = buf[..., :sl.stop - sl.start]
         if frames is None:
-            yield sl, np.ascontiguousarray(_frames(chain, q[sl]).transpose(0, 2, 3, 1))
+            f[:-1] = _frames(chain, q[sl]).transpose(0, 2, 3, 1)
         else:
-            yield sl, frames[..., sl]
+            f[:-1] = frames[..., sl]
+        yield sl, f
 
 
 def _param_jacobian_block(chain: _Chain, f: np.ndarray, out: np.ndarray) -> None:
-    """`param_jacobian` of one block: SoA frames f (n + 1, 3, 4, m) -> out (m, 6, 5n)."""
+    """`param_jacobian` of one block: SoA frames f (n + 2, 3, 4, m) from `_frame_blocks` -> out (m, 6, 5n)."""
     n, big_n = chain.n, f.shape[-1]
-    lever = (f[-1, :, 3] - f[:, :, 3]).transpose(1, 0, 2)      # tip - link origins (3, n + 1, N)
-    jac = np.empty((6, 5, n, big_n))                           # row, kind, joint, configuration
-    axes = jac[3:]
-    levers = np.empty((3, 5, n, big_n))
-    axes[:, A:D + 1:D - A] = 0.0                               # a and d turn nothing
-    levers[:, A:D + 1:D - A] = 0.0
-    beta = chain.params[:, BETA]
-    col = f.transpose(2, 1, 0, 3)                              # (column, component, link, N)
+    lever = f[-2, :, 3] - f[:, :, 3]                           # tip - link origins (n + 2, 3, N)
+    axes = f[chain.screw_links, :, chain.screw_columns]       # (kind, joint, 3, N); a, d: zero
+    levers = lever[chain.lever_links]
     if chain.convention == "dh":
-        x_m = axes[:, ALPHA]                                   # x after Ry(beta): cb x + sb z
-        if np.any(beta):
-            np.multiply(col[0, :, 1:], np.cos(beta)[:, None], out=x_m)
-            x_m += np.sin(beta)[:, None] * col[2, :, 1:]
-        else:
-            x_m[...] = col[0, :, 1:]
-        axes[:, THETA] = col[2, :, :-1]
-        axes[:, BETA] = col[1, :, 1:]
-        levers[:, ALPHA] = lever[:, 1:]
-        levers[:, THETA] = lever[:, :-1]
-        levers[:, BETA] = lever[:, 1:]
-        along_a, along_d = x_m, axes[:, THETA]                # a along x_m, d along z_{j-1}
+        beta = chain.params[:, BETA]
+        if np.any(beta):                                       # alpha turns about x after Ry(beta)
+            x_m = axes[ALPHA]
+            x_m *= np.cos(beta)[:, None, None]
+            x_m += np.sin(beta)[:, None, None] * f[1:n + 1, :, 2]
+        along_a, along_d = axes[ALPHA], axes[THETA]            # a along x_m, d along z_{j-1}
     else:
-        x_prev, z = col[0, :, :-1], col[2, :, 1:]
-        axes[:, ALPHA] = x_prev
-        axes[:, THETA] = z
+        z, x_prev = f[1:n + 1, :, 2], f[:n, :, 0]
         # Ry(beta) turns about y' = z_j x x_{j-1} / cos(beta), through o_j - d_j z_j
-        _cross_into(z, x_prev, axes[:, BETA], np.empty((n, big_n)))
-        axes[:, BETA] /= np.cos(beta)[:, None]
-        levers[:, ALPHA] = lever[:, :-1]
-        levers[:, THETA] = lever[:, 1:]
-        np.multiply(z, chain.params[:, D][:, None], out=levers[:, BETA])
-        levers[:, BETA] += lever[:, 1:]
-        along_a, along_d = x_prev, z                           # a along x_{j-1}, d along z_j
-    _cross_into(axes, levers, jac[:3], np.empty((5, n, big_n)))
-    jac[:3, A] = along_a
-    jac[:3, D] = along_d
+        _cross_into(z.transpose(1, 0, 2), x_prev.transpose(1, 0, 2), axes[BETA].transpose(1, 0, 2),
+                    np.empty((n, big_n)))
+        axes[BETA] /= np.cos(chain.params[:, BETA])[:, None, None]
+        levers[BETA] += chain.params[:, D][:, None, None] * z
+        along_a, along_d = axes[ALPHA], z                      # a along x_{j-1}, d along z_j
+    jac = np.empty((6, 5, n, big_n))                           # row, kind, joint, configuration
+    jac[3:] = axes.transpose(2, 0, 1, 3)
+    _cross_into(axes.transpose(2, 0, 1, 3), levers.transpose(2, 0, 1, 3), jac[:3], np.empty((5, n, big_n)))
+    jac[:3, A] = along_a.transpose(1, 0, 2)
+    jac[:3, D] = along_d.transpose(1, 0, 2)
     out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
 
@@ -435,11 +468,11 @@ def joint_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
     n = chain.n
     out = np.empty((q.shape[0], 6, n))
     for sl, f in _frame_blocks(chain, q, frames):
-        joints = f[:n] if chain.convention == "dh" else f[1:]     # frame whose z is joint j's axis
+        joints = f[:n] if chain.convention == "dh" else f[1:n + 1]   # frame whose z is joint j's axis
         m = f.shape[-1]
         jac = np.empty((6, n, m))
         jac[3:] = joints[:, :, 2].transpose(1, 0, 2)
-        lever = (f[-1, :, 3] - joints[:, :, 3]).transpose(1, 0, 2)
+        lever = (f[-2, :, 3] - joints[:, :, 3]).transpose(1, 0, 2)
         _cross_into(jac[3:], lever, jac[:3], np.empty((n, m)))
         out[sl] = jac.reshape(6 * n, m).T.reshape(m, 6, n)
     return out
