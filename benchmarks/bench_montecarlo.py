@@ -1,33 +1,48 @@
-"""Benchmark: Monte Carlo of 1 000 trials (issue 6). Target: <= 120 s on 2 cores.
+"""Benchmark: `perigon montecarlo --trials 1000` as a user runs it (issue 16). Target: <= 30 s on 2 cores.
 
-Each trial simulates a default session (10 sets, 50 + 50 tracker points) and calibrates and
-validates it with pec, radius, tracker and combined. Run: python benchmarks/bench_montecarlo.py [TRIALS]
+Runs the command itself in a fresh process (imports, worker start-up, the figure and the files
+included), with the default 10 sets, 50 + 50 tracker points and the methods pec, radius, tracker and
+combined, two workers, and prints the wall time from start to exit; then the per-method summary
+the command printed. The machine's load average is printed too: the figure is only as good as the
+two cores were free.
+
+Run: python benchmarks/bench_montecarlo.py [TRIALS]
 """
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
-from perigon.montecarlo import TrialSpec, run, summary
+TARGET_S = 30.0
+TARGET_TRIALS = 1000
 
 
-def main() -> None:
-    trials = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+def main() -> int:
+    trials = int(sys.argv[1]) if len(sys.argv) > 1 else TARGET_TRIALS
     workers = min(2, os.cpu_count() or 1)
-    methods = ("pec", "radius", "tracker", "combined")
-    specs = [TrialSpec(seed=s, methods=methods, sets=10, tracker_points=50) for s in range(trials)]
-    t0 = time.perf_counter()
-    rows = run(specs, workers=workers)
-    elapsed = time.perf_counter() - t0
-    print(f"Monte Carlo: {trials} trials x {len(methods)} methods, {workers} workers: {elapsed:.1f} s "
-          f"({elapsed / trials * 1e3:.1f} ms per trial); target 1000 trials <= 120 s: "
-          f"{'met' if elapsed * 1000 / trials <= 120 else 'MISSED'}")
-    print(f"{'method':10} {'median mean (mm)':>17} {'p95 mean (mm)':>14} {'median max (mm)':>16} {'p95 max (mm)':>13}")
-    for e in summary(rows, methods):
-        print(f"{e['method']:10} {e['after_mean_mm_median']:17.4f} {e['after_mean_mm_p95']:14.4f} "
-              f"{e['after_max_mm_median']:16.4f} {e['after_max_mm_p95']:13.4f}")
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-c", "import sys; from perigon.cli import main; sys.exit(main())",
+               "montecarlo", "--trials", str(trials), "--workers", str(workers), "--out", os.path.join(tmp, "mc")]
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        elapsed = time.perf_counter() - t0
+    if res.returncode != 0:
+        print(res.stderr, file=sys.stderr)
+        return 1
+    scaled = elapsed * TARGET_TRIALS / trials
+    verdict = "met" if scaled <= TARGET_S else "MISSED"
+    print(f"perigon montecarlo --trials {trials} --workers {workers}: {elapsed:.1f} s wall, start to exit "
+          f"({elapsed / trials * 1e3:.1f} ms per trial); load average {load:.2f} at the start")
+    note = "" if trials == TARGET_TRIALS else f" (scaled from {trials} trials)"
+    print(f"target {TARGET_TRIALS} trials <= {TARGET_S:g} s on 2 cores: {scaled:.1f} s{note} -> {verdict}")
+    print()
+    print(res.stdout.rstrip())
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -40,7 +40,7 @@ JAC_BLOCK = 512
 
 #: below this many angles per block, cos and sin come straight from libm (np.cos, np.sin): the
 #: half-angle route (see `_joint_rotors`) costs more NumPy calls than it saves
-EXACT_TRIG_MAX = 128
+EXACT_TRIG_MAX = 4096
 
 #: parameter tables whose constants `_chain` keeps (a calibration makes a new table per step)
 CHAIN_CACHE_SIZE = 64
