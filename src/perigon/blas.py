@@ -15,15 +15,24 @@ from typing import Any, Callable, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+_controller = None
+
+
 def limit(threads: int = 1):
     """Context manager: BLAS limited to ``threads`` threads inside, the previous limits restored on
-    exit; every BLAS library loaded at the time (NumPy's and SciPy's may be two). About 50 us. A
-    no-op where threadpoolctl is not installed."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:                      # pragma: no cover - threadpoolctl is a dependency
-        return nullcontext()
-    return threadpool_limits(limits=threads, user_api="blas")
+    exit; a few microseconds. Covers NumPy's and SciPy's BLAS (they may be two libraries: SciPy's
+    is loaded first, so that the controller, made once, sees both). A no-op where threadpoolctl
+    is not installed."""
+    global _controller
+    if _controller is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:                  # pragma: no cover - threadpoolctl is a dependency
+            return nullcontext()
+        import scipy.linalg  # noqa: F401    (loads SciPy's BLAS)
+
+        _controller = ThreadpoolController()
+    return _controller.limit(limits=threads, user_api="blas")
 
 
 def one_thread(fn: F) -> F:
