@@ -9,25 +9,32 @@ the held-out points after a best-fit rigid registration (the figure `perigon val
 `perigon.calibrate.calibrate(..., "tracker")`, i.e. constraints, identifiability selection,
 Levenberg-Marquardt and covariance).
 
-Peers (optional, `pip install -e .[bench]`; each prints "not installed" when missing):
+Each peer runs in its own venv (their requirements conflict: pybotics needs numpy < 2, FIGAROH
+pin 4 and numpy >= 2), as a driver in benchmarks/peers/ that needs no perigon: this script writes
+the data to a file, the driver solves and prints its predictions, this script scores them.
 
-* pybotics: modified DH only, so the ER3B-C30's standard DH table is rewritten as the equivalent
-  MDH chain (link i carries alpha_{i-1}, a_{i-1}, theta_i, d_i; the last a, alpha go into the tool
-  transform) and its FK is checked against perigon's nominal FK to 1e-6 mm before anything is
-  timed. Solved as pybotics documents it: `OptimizationHandler` masks and
-  `scipy.optimize.least_squares(optimize_accuracy, ..., method="lm")`. Free: the world frame
-  (tracker frame, 6), the tool position (3) and the chain parameters that neither of these nor
-  another parameter duplicates (link 1 is the world frame's, link 6's theta and d the tool's, link
-  3's d duplicates link 2's along the parallel axes 2 and 3): 26 unknowns.
-* FIGAROH: where it does not install, or cannot express this problem, the row says why.
+* pybotics (peers/pybotics_tracker.py): modified DH only, so the ER3B-C30's standard DH table is
+  rewritten as the equivalent MDH chain (link i carries alpha_{i-1}, a_{i-1}, theta_i, d_i; the
+  last a, alpha go into the tool transform) and its FK is checked against perigon's nominal FK to
+  1e-6 mm before its time counts. Solved as pybotics documents it, 26 unknowns.
+* FIGAROH (peers/figaroh_tracker.py): its BaseCalibration with a position cost and its unified
+  YAML configuration (full_params; unknown base frame and reflector offset), on a Pinocchio model
+  of the same DH chain.
 
-Also prints the peak resident memory of `perigon demo` (run as a subprocess). Targets: perigon at
-least 20x faster than each peer with a held-out error no worse; `perigon demo` peak RSS <= 500 MB.
-Run: python benchmarks/bench_calibration.py [--repeats N]
+  python3 -m venv /work/venvs/pybotics && /work/venvs/pybotics/bin/pip install pybotics
+  python3 -m venv /work/venvs/figaroh && /work/venvs/figaroh/bin/pip install figaroh==1.0.2
+  python benchmarks/bench_calibration.py --pybotics-python /work/venvs/pybotics/bin/python \
+      --figaroh-python /work/venvs/figaroh/bin/python
+
+Without those options each peer is tried with this interpreter (and reported "not installed" when
+it is missing). Also prints the peak resident memory of `perigon demo` (run as a subprocess).
+Targets: perigon at least 20x faster than each peer with a held-out error no worse; `perigon demo`
+peak RSS <= 500 MB. Run: python benchmarks/bench_calibration.py [--repeats N] [peer options]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import resource
@@ -37,6 +44,7 @@ import tempfile
 import time
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -82,9 +90,12 @@ def registered_errors(predicted: np.ndarray, measured: np.ndarray) -> np.ndarray
 def run_perigon(sim: Simulation, repeats: int) -> Row:
     session = Session(nominal=sim.nominal, nominal_id="er3b-c30", tracker=sim.tracker_calibration)
     seconds, cal = best_of(lambda: calibrate(session, "tracker"), repeats)
-    err = validate(sim.nominal, cal.model, sim.tracker).errors["registered"]["calibrated"]
+    # scored like the peers: the calibrated model with its own estimate of the reflector offset
+    tool = cal.nuisance().get("tracker_tool", {})
+    tool_mm = tuple(tool.get(f"tool_{c}_mm", 0.0) for c in "xyz")
+    err = validate(sim.nominal, cal.model, sim.tracker, calibrated_tool_mm=tool_mm).errors["registered"]["calibrated"]
     return Row("perigon", seconds * 1e3, float(err.mean()), float(err.max()),
-               f"best of {repeats}; {len(cal.free_names())} robot parameters + tracker frame")
+               f"best of {repeats}; {len(cal.free_names())} robot parameters + tracker frame and reflector")
 
 
 # ---------------------------------------------------------------------------------------------- pybotics
@@ -105,73 +116,40 @@ def mdh_from_dh(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
     return mdh, tool
 
 
-def run_pybotics(sim: Simulation, repeats: int) -> Row:
-    try:
-        import pybotics  # noqa: F401
-    except ImportError:
-        return Row("pybotics", None, None, None, "not installed (pip install pybotics)")
-    from pybotics.kinematic_chain import MDHKinematicChain
-    from pybotics.optimization import OptimizationHandler, optimize_accuracy
-    from pybotics.robot import Robot
-    from pybotics.tool import Tool
-    from scipy.optimize import least_squares
-
-    nominal = sim.nominal
-    mdh, tool = mdh_from_dh(nominal)
-
-    def make_robot() -> Robot:
-        return Robot(MDHKinematicChain.from_parameters(mdh.copy()), tool=Tool(matrix=tool.copy()))
-
-    # the same robot: FK of the MDH chain equals perigon's nominal FK
-    q_check = np.random.default_rng(1).uniform(-np.pi, np.pi, (200, nominal.n_joints))
-    robot = make_robot()
-    ours = nominal.fk(q_check)
-    theirs = np.array([robot.fk(q) for q in q_check])
-    gap = float(np.abs(theirs[:, :3, 3] - ours[:, :3, 3]).max())
-    if gap > 1e-6 or np.abs(theirs[:, :3, :3] - ours[:, :3, :3]).max() > 1e-9:
-        return Row("pybotics", None, None, None, f"FK DISAGREES with perigon's by {gap:.3g} mm; not timed")
-
-    q_cal, x_cal = sim.tracker_calibration.q, sim.tracker_calibration.xyz
-    chain_mask = np.ones((nominal.n_joints, 4), dtype=bool)
-    chain_mask[0] = False               # link 1: the world (tracker) frame
-    chain_mask[-1, 2:] = False          # link 6 theta, d: the tool position
-    chain_mask[2, 3] = False            # link 3 d: along the parallel axes 2 and 3, link 2's d
-    tool_mask = [True, True, True, False, False, False]
-
-    def solve():
-        handler = OptimizationHandler(robot=make_robot(), kinematic_chain_mask=list(chain_mask.ravel()),
-                                      tool_mask=tool_mask, world_mask=True)
-        x0 = handler.generate_optimization_vector()
-        res = least_squares(fun=optimize_accuracy, x0=x0, args=(handler, q_cal, x_cal), method="lm")
-        handler.apply_optimization_vector(res.x)
-        return handler.robot, res
-
-    runs = max(1, repeats // 3)
-    seconds, (calibrated, res) = best_of(solve, runs)
-    predicted = np.array([calibrated.fk(q)[:3, 3] for q in sim.tracker.q])
-    err = registered_errors(predicted, sim.tracker.xyz)
-    note = (f"best of {runs}; {res.x.size} unknowns, {res.nfev} evaluations (finite-difference Jacobian)"
-            + ("" if res.success else "; NOT converged"))
-    return Row("pybotics", seconds * 1e3, float(err.mean()), float(err.max()), note)
+PEERS = Path(__file__).resolve().parent / "peers"
 
 
-# ---------------------------------------------------------------------------------------------- FIGAROH
+def run_peer(tool: str, module: str, python: str, sim: Simulation, repeats: int, extra: dict) -> Row:
+    """Run peers/<module>.py with the peer's interpreter on the benchmark's data; score its predictions."""
+    with tempfile.TemporaryDirectory() as tmp:
+        data = os.path.join(tmp, "data.npz")
+        np.savez(data, q_cal=sim.tracker_calibration.q, xyz_cal=sim.tracker_calibration.xyz, q_val=sim.tracker.q,
+                 **extra)
+        res = subprocess.run([python, str(PEERS / f"{module}.py"), data, str(repeats)], capture_output=True,
+                             text=True, timeout=1800)
+    if res.returncode != 0:
+        last = (res.stderr.strip().splitlines() or ["no output"])[-1]
+        if "ModuleNotFoundError" in last or "ImportError" in last:
+            return Row(tool, None, None, None, f"not installed for {python}: {last}")
+        return Row(tool, None, None, None, f"failed: {last}")
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    if out.get("fk_gap_mm", 0.0) > 1e-6:
+        return Row(tool, None, None, None, f"FK DISAGREES with perigon's by {out['fk_gap_mm']:.3g} mm; not timed")
+    err = registered_errors(np.asarray(out["predicted_mm"]), sim.tracker.xyz)
+    note = f"{out['version']}; best of {out['runs']}; {out['n_params']} unknowns" + (
+        "" if out["converged"] else "; NOT converged")
+    return Row(tool, out["time_ms"], float(err.mean()), float(err.max()), note)
 
 
-def run_figaroh(sim: Simulation, repeats: int) -> Row:
-    try:
-        import figaroh
-        import pinocchio
-    except ImportError as exc:
-        return Row("FIGAROH", None, None, None, f"not installed (pip install figaroh): no module {exc.name}")
-    version = getattr(figaroh, "__version__", "?")
-    return Row("FIGAROH", None, None, None,
-               f"not available: figaroh {version} (pinocchio {pinocchio.__version__}) installs, but its "
-               "geometric calibration runs only through a robot-specific BaseCalibration subclass and a "
-               "project YAML configuration of its v1 schema, as in its separate examples repository; the "
-               "package ships neither a template nor a generic driver (its config parser never sets the "
-               "calib_config['known_baseframe'] that parameter selection reads), so this robot cannot be "
-               "expressed without writing that driver")
+def run_pybotics(sim: Simulation, repeats: int, python: str) -> Row:
+    mdh, tool = mdh_from_dh(sim.nominal)
+    q_check = np.random.default_rng(1).uniform(-np.pi, np.pi, (200, sim.nominal.n_joints))
+    return run_peer("pybotics", "pybotics_tracker", python, sim, max(1, repeats // 3),
+                    {"mdh": mdh, "tool": tool, "q_check": q_check, "p_check": sim.nominal.fk(q_check)[:, :3, 3]})
+
+
+def run_figaroh(sim: Simulation, repeats: int, python: str) -> Row:
+    return run_peer("FIGAROH", "figaroh_tracker", python, sim, max(1, repeats // 3), {"params": sim.nominal.params})
 
 
 # ---------------------------------------------------------------------------------------------- memory
@@ -202,14 +180,17 @@ def fmt(v: float | None, spec: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=7, help="timed runs per tool (pybotics: a third)")
+    parser.add_argument("--repeats", type=int, default=7, help="timed runs per tool (peers: a third)")
+    parser.add_argument("--pybotics-python", default=sys.executable, help="interpreter of pybotics' venv")
+    parser.add_argument("--figaroh-python", default=sys.executable, help="interpreter of FIGAROH's venv")
     args = parser.parse_args(argv)
 
     rss = demo_peak_rss_mb()                        # first: before any other child process
     nominal = load_robot("er3b-c30")
     sim = simulate(nominal, default_rig(), errors="paper-table1", sets=10, seed=0, tracker_points=50)
     before = validate(nominal, nominal, sim.tracker).errors["registered"]["calibrated"]
-    rows = [run_perigon(sim, args.repeats), run_pybotics(sim, args.repeats), run_figaroh(sim, args.repeats)]
+    rows = [run_perigon(sim, args.repeats), run_pybotics(sim, args.repeats, args.pybotics_python),
+            run_figaroh(sim, args.repeats, args.figaroh_python)]
     ref = rows[0]
 
     print("laser-tracker calibration: ER3B-C30, paper Table 1 errors, 50 calibration + 50 held-out points, seed 0")

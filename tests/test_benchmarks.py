@@ -21,7 +21,7 @@ def test_benchmark_runs_with_or_without_peers():
         # either timed (a row with a number and a ratio) or reported as missing, never a crash
         assert peer in out
     assert "DISAGREES" not in out
-    assert "target parameter Jacobian" in out
+    assert "target identification Jacobian" in out and "target one-pose FK" in out
 
 
 CALIBRATION_SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_calibration.py"
