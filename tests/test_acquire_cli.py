@@ -305,14 +305,20 @@ def test_q_hint_of_another_length_names_the_plan(inputs, tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
-SLOW_ACQUIRE = """
-import sys, time
+HELD_ACQUIRE = """
+import os, sys, time
 import perigon.procedure as procedure
-real = procedure._centre
-def slow(*a, **k):
-    time.sleep(0.05)
+real, calls = procedure._centre, [0]
+ready, go = sys.argv.pop(1), sys.argv.pop(1)
+def held(*a, **k):
+    calls[0] += 1
+    if calls[0] == 3:                      # mid-session: say so, then wait for the test's go-ahead
+        open(ready, "w").close()
+        deadline = time.monotonic() + 120
+        while not os.path.exists(go) and time.monotonic() < deadline:
+            time.sleep(0.02)
     return real(*a, **k)
-procedure._centre = slow
+procedure._centre = held
 from perigon.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -323,18 +329,23 @@ def test_two_acquires_into_one_folder_one_is_refused(inputs, tmp_path):
     import subprocess
     import sys
 
-    out = tmp_path / "run"
-    argv = ["acquire", "--rig", inputs["rig"], "--plan", inputs["plan"], "--devices", inputs["devices"], "--out",
-            str(out), "--quiet"]
-    first = subprocess.Popen([sys.executable, "-c", SLOW_ACQUIRE, *argv], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True)
     import time
 
-    deadline = time.monotonic() + 60
-    while not (out / "measurements.csv").exists() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    second = subprocess.run([sys.executable, "-c", SLOW_ACQUIRE, *argv, "--resume"], capture_output=True,
-                            text=True, timeout=120)
+    out = tmp_path / "run"
+    ready, go = tmp_path / "ready", tmp_path / "go"
+    argv = ["acquire", "--rig", inputs["rig"], "--plan", inputs["plan"], "--devices", inputs["devices"], "--out",
+            str(out), "--quiet"]
+    first = subprocess.Popen([sys.executable, "-c", HELD_ACQUIRE, str(ready), str(go), *argv],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not ready.exists() and first.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ready.exists(), first.stderr.read()
+        second = subprocess.run([sys.executable, "-c", "import sys; from perigon.cli import main; sys.exit(main())",
+                                 *argv, "--resume"], capture_output=True, text=True, timeout=120)
+    finally:
+        go.touch()
     first_err = first.communicate(timeout=120)[1]
     assert first.returncode == 0, first_err
     assert second.returncode == 2 and "another perigon process" in second.stderr and str(out) in second.stderr, \
