@@ -1,12 +1,16 @@
-"""Benchmark: identification speed (issue 4). Targets: `calibrate --method pec` on 10 sets <= 0.2 s;
-`--method tracker` on 50 points <= 30 ms of solver time.
+"""Benchmark: identification speed (issue 4) and its steadiness (issue 16). Targets: `calibrate
+--method pec` on 10 sets <= 0.2 s; `--method tracker` on 50 points <= 30 ms of solver time; the
+solver's time steady (identify.solve runs with one BLAS thread).
 
 "calibrate" is the whole in-process calibration (constraints, QR selection, solve, covariance,
-model); "solver" is scipy.optimize.least_squares alone on the selected parameters.
+model); "solver" is identify.solve alone on the selected parameters (best of 7). The spread line
+times 25 tracker solves one after the other and prints min / median / max: with two OpenBLAS
+threads on a shared 2-core machine the same solve took between 17 and 229 ms.
 Run: python benchmarks/bench_identification.py
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -26,6 +30,16 @@ def best_of(fn, repeats: int = 7) -> float:
         fn()
         out.append(time.perf_counter() - t0)
     return min(out)
+
+
+def spread_ms(fn, runs: int = 25) -> tuple[float, float, float]:
+    fn()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return min(times), float(np.median(times)), max(times)
 
 
 def main() -> None:
@@ -49,6 +63,12 @@ def main() -> None:
         value = t_cal if what == "calibrate" else t_sol
         print(f"{method:10}  {t_cal:14.1f}  {t_sol:11.1f}  {what + ' <= ' + f'{limit:g}':>14}  "
               f"{'met' if value <= limit else 'MISSED'}")
+    cons, kinds = build_constraints("tracker", ses)
+    problem = Problem(nominal, cons, default_candidates(nominal))
+    sel = select_parameters(problem, kinds=kinds)
+    lo, med, hi = spread_ms(lambda: solve(problem, sel.kept))
+    print(f"tracker solver, 25 runs in a row: min {lo:.1f} ms, median {med:.1f} ms, max {hi:.1f} ms "
+          f"(max/median {hi / med:.2f}; load average {os.getloadavg()[0]:.2f} at the end)")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ JAC_BLOCK = 512
 
 #: below this many angles per block, cos and sin come straight from libm (np.cos, np.sin): the
 #: half-angle route (see `_joint_rotors`) costs more NumPy calls than it saves
-EXACT_TRIG_MAX = 4096
+EXACT_TRIG_MAX = 128
 
 #: parameter tables whose constants `_chain` keeps (a calibration makes a new table per step)
 CHAIN_CACHE_SIZE = 64
@@ -192,13 +192,12 @@ def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
     g_z, g_rows = _columns01(g), g.reshape(n + 1, 3 * big_n, 4)
     factors = chain.factors
     if chain.convention == "dh":                 # G[j+1] = (G[j] Rz) K_j
-        scratch = np.empty((big_n, 3, 4))
-        s_z, s_rows, s_last = _columns01(scratch), scratch.reshape(-1, 4), scratch[..., 2:]
-        g_last = g[..., 2:]
+        # G[j] Rz is made in place and G[j] restored after the loop, all links in one pass
+        # (Rz changes only columns 0 and 1: times w, then times conj(w) = 1/w)
         for j in range(n):
-            np.multiply(g_z[j], w[j], out=s_z)
-            s_last[...] = g_last[j]
-            np.matmul(s_rows, factors[j], out=g_rows[j + 1])
+            np.multiply(g_z[j], w[j], out=g_z[j])
+            np.matmul(g_rows[j], factors[j], out=g_rows[j + 1])
+        np.multiply(g_z[:n], np.conj(w), out=g_z[:n])
     else:                                         # G[j+1] = (G[j] K_j) Rz
         for j in range(n):
             np.matmul(g_rows[j], factors[j], out=g_rows[j + 1])
@@ -434,29 +433,29 @@ def _frame_blocks(chain: _Chain, q: np.ndarray, frames: np.ndarray | None):
 def _param_jacobian_block(chain: _Chain, f: np.ndarray, out: np.ndarray) -> None:
     """`param_jacobian` of one block: SoA frames f (n + 2, 3, 4, m) from `_frame_blocks` -> out (m, 6, 5n)."""
     n, big_n = chain.n, f.shape[-1]
-    lever = f[-2, :, 3] - f[:, :, 3]                           # tip - link origins (n + 2, 3, N)
-    axes = f[chain.screw_links, :, chain.screw_columns]       # (kind, joint, 3, N); a, d: zero
-    levers = lever[chain.lever_links]
+    by_row = f.transpose(1, 0, 2, 3)                           # (component, link, column, N)
+    lever = (f[-2, :, 3] - f[:, :, 3]).transpose(1, 0, 2)      # tip - link origins (3, n + 2, N)
+    axes = by_row[:, chain.screw_links, chain.screw_columns]   # (3, kind, joint, N); a, d: zero
+    levers = lever[:, chain.lever_links]
     if chain.convention == "dh":
         beta = chain.params[:, BETA]
         if np.any(beta):                                       # alpha turns about x after Ry(beta)
-            x_m = axes[ALPHA]
-            x_m *= np.cos(beta)[:, None, None]
-            x_m += np.sin(beta)[:, None, None] * f[1:n + 1, :, 2]
-        along_a, along_d = axes[ALPHA], axes[THETA]            # a along x_m, d along z_{j-1}
+            x_m = axes[:, ALPHA]
+            x_m *= np.cos(beta)[:, None]
+            x_m += np.sin(beta)[:, None] * by_row[:, 1:n + 1, 2]
+        along_a, along_d = axes[:, ALPHA], axes[:, THETA]      # a along x_m, d along z_{j-1}
     else:
-        z, x_prev = f[1:n + 1, :, 2], f[:n, :, 0]
+        z, x_prev = by_row[:, 1:n + 1, 2], by_row[:, :n, 0]
         # Ry(beta) turns about y' = z_j x x_{j-1} / cos(beta), through o_j - d_j z_j
-        _cross_into(z.transpose(1, 0, 2), x_prev.transpose(1, 0, 2), axes[BETA].transpose(1, 0, 2),
-                    np.empty((n, big_n)))
-        axes[BETA] /= np.cos(chain.params[:, BETA])[:, None, None]
-        levers[BETA] += chain.params[:, D][:, None, None] * z
-        along_a, along_d = axes[ALPHA], z                      # a along x_{j-1}, d along z_j
+        _cross_into(z, x_prev, axes[:, BETA], np.empty((n, big_n)))
+        axes[:, BETA] /= np.cos(chain.params[:, BETA])[:, None]
+        levers[:, BETA] += chain.params[:, D][:, None] * z
+        along_a, along_d = axes[:, ALPHA], z                   # a along x_{j-1}, d along z_j
     jac = np.empty((6, 5, n, big_n))                           # row, kind, joint, configuration
-    jac[3:] = axes.transpose(2, 0, 1, 3)
-    _cross_into(axes.transpose(2, 0, 1, 3), levers.transpose(2, 0, 1, 3), jac[:3], np.empty((5, n, big_n)))
-    jac[:3, A] = along_a.transpose(1, 0, 2)
-    jac[:3, D] = along_d.transpose(1, 0, 2)
+    jac[3:] = axes
+    _cross_into(axes, levers, jac[:3], np.empty((5, n, big_n)))
+    jac[:3, A] = along_a
+    jac[:3, D] = along_d
     out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
 
