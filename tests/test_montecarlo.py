@@ -21,6 +21,16 @@ def test_same_rows_whatever_the_number_of_workers():
     assert [r["seed"] for r in one] == [0, 0, 1, 1, 2, 2, 3, 3]
 
 
+def test_tracker_is_scored_with_its_own_reflector_estimate():
+    """A tracker calibration estimates the reflector's offset on the flange; the trial scores the
+    calibrated model with it (as perigon demo does), so that its error is the tracker class's
+    (tens of micrometres), not the offset the simulated reflector sits at."""
+    rows = run([TrialSpec(seed=0, methods=("tracker", "pec"), sets=10, tracker_points=50)], workers=1)
+    tracker, pec = rows
+    assert tracker["after_tool_mean_mm"] < 0.05 and tracker["after_mean_mm"] < 0.05, tracker
+    assert pec["after_tool_mean_mm"] < pec["before_tool_mean_mm"]
+
+
 def test_summary_is_the_median_and_95th_percentile():
     rows = [{"seed": i, "method": "pec", "before_mean_mm": 1.0, "after_mean_mm": float(i), "after_max_mm": 2.0 * i,
              "reduction_pct": 0.0, "converged": True} for i in range(101)]
@@ -43,6 +53,11 @@ def test_cli_writes_the_same_files_for_one_and_two_workers(tmp_path, capsys):
     after = np.array([float(line.split(",")[3]) for line in lines[1:]])
     before = np.array([float(line.split(",")[2]) for line in lines[1:]])
     assert np.all(after < before)
+    # the figure to read (base and TCP fitted) comes last in each row, and improves too
+    assert lines[0].endswith("before_tool_mean_mm,after_tool_mean_mm,after_tool_max_mm,reduction_tool_pct")
+    before_t = np.array([float(line.split(",")[7]) for line in lines[1:]])
+    after_t = np.array([float(line.split(",")[8]) for line in lines[1:]])
+    assert np.all(after_t < before_t)
     assert (a / "montecarlo.png").read_bytes()[:4] == b"\x89PNG"
     out = capsys.readouterr().out
     assert "median" in out and "p95" in out

@@ -25,7 +25,10 @@ if TYPE_CHECKING:
 #: seconds to wait for a Dask scheduler to answer
 DASK_CONNECT_TIMEOUT_S = 10
 
-METRICS = ("before_mean_mm", "after_mean_mm", "after_max_mm", "reduction_pct")
+#: per trial and method: "registered" figures (the base frame fitted), then "tool" figures (the base
+#: frame and the TCP fitted: the figure to read, as in perigon demo), all at held-out tracker points
+METRICS = ("before_mean_mm", "after_mean_mm", "after_max_mm", "reduction_pct",
+           "before_tool_mean_mm", "after_tool_mean_mm", "after_tool_max_mm", "reduction_tool_pct")
 
 
 #: true-robot choices of `perigon montecarlo --errors` (see perigon.sim.world.robot_errors)
@@ -73,12 +76,18 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     rows = []
     for m in spec.methods:
         cal = calibrate(psd if m in PSD_ONLY else full, m)
-        v = validate(nominal, cal.model, sim.tracker)
+        # the calibrated model with its own reflector estimate where it has one (a tracker method)
+        v = validate(nominal, cal.model, sim.tracker, calibrated_tool_mm=cal.extra.get("tracker_tool_mm"))
         before, after = stats(v.errors["registered"]["nominal"]), stats(v.errors["registered"]["calibrated"])
+        before_t, after_t = (stats(v.errors["registered_tool"]["nominal"]),
+                             stats(v.errors["registered_tool"]["calibrated"]))
         rows.append({"seed": spec.seed, "method": m, "before_mean_mm": before.mean_mm,
                      "after_mean_mm": after.mean_mm, "after_max_mm": after.max_mm,
                      "reduction_pct": 100.0 * (1.0 - after.mean_mm / before.mean_mm),
-                     "converged": bool(cal.solution.converged)})
+                     "converged": bool(cal.solution.converged),
+                     "before_tool_mean_mm": before_t.mean_mm, "after_tool_mean_mm": after_t.mean_mm,
+                     "after_tool_max_mm": after_t.max_mm,
+                     "reduction_tool_pct": 100.0 * (1.0 - after_t.mean_mm / before_t.mean_mm)})
     return rows
 
 
@@ -194,7 +203,7 @@ def summary(rows: Iterable[dict], methods: tuple[str, ...]) -> list[dict]:
     for m in methods:
         sel = [r for r in rows if r["method"] == m]
         entry = {"method": m, "trials": len(sel), "converged": sum(r["converged"] for r in sel)}
-        for key in METRICS:
+        for key in (k for k in METRICS if all(k in r for r in sel)):
             vals = np.array([r[key] for r in sel])
             entry[f"{key}_median"] = float(np.median(vals))
             entry[f"{key}_p95"] = float(np.percentile(vals, 95))
@@ -203,10 +212,13 @@ def summary(rows: Iterable[dict], methods: tuple[str, ...]) -> list[dict]:
 
 
 def to_csv(rows: list[dict]) -> str:
-    lines = ["trial_seed,method,before_mean_mm,after_mean_mm,after_max_mm,reduction_pct,converged"]
+    lines = ["trial_seed,method,before_mean_mm,after_mean_mm,after_max_mm,reduction_pct,converged,"
+             "before_tool_mean_mm,after_tool_mean_mm,after_tool_max_mm,reduction_tool_pct"]
     for r in rows:
         lines.append(f"{r['seed']},{r['method']},{r['before_mean_mm']:.6f},{r['after_mean_mm']:.6f},"
-                     f"{r['after_max_mm']:.6f},{r['reduction_pct']:.4f},{int(r['converged'])}")
+                     f"{r['after_max_mm']:.6f},{r['reduction_pct']:.4f},{int(r['converged'])},"
+                     f"{r['before_tool_mean_mm']:.6f},{r['after_tool_mean_mm']:.6f},{r['after_tool_max_mm']:.6f},"
+                     f"{r['reduction_tool_pct']:.4f}")
     return "\n".join(lines) + "\n"
 
 
@@ -219,13 +231,13 @@ def summary_csv(summ: list[dict]) -> str:
 
 
 def figure(rows: list[dict], methods: tuple[str, ...]) -> bytes:
-    """Distribution of the registered mean validation error per method (box plot, log axis)."""
+    """Distribution of the mean validation error per method after the base and TCP fit (box plot, log axis)."""
     from .report.figures import COLORS, _plt, _png
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
-    data = [[r["after_mean_mm"] for r in rows if r["method"] == m] for m in methods]
-    before = [r["before_mean_mm"] for r in rows if r["method"] == methods[0]]
+    data = [[r["after_tool_mean_mm"] for r in rows if r["method"] == m] for m in methods]
+    before = [r["before_tool_mean_mm"] for r in rows if r["method"] == methods[0]]
     bp = ax.boxplot([before] + data, whis=(5, 95), showfliers=True, patch_artist=True)
     ax.set_xticks(range(1, len(methods) + 2))
     ax.set_xticklabels(["before"] + list(methods))
@@ -233,7 +245,7 @@ def figure(rows: list[dict], methods: tuple[str, ...]) -> bytes:
         patch.set_facecolor(COLORS.get(name, "#cccccc"))
         patch.set_alpha(0.6)
     ax.set_yscale("log")
-    ax.set_ylabel("registered mean error (mm)")
+    ax.set_ylabel("mean error, base and TCP fitted (mm)")
     n = len(before)
     ax.set_title(f"Validation error over {n} Monte Carlo trials (box 25-75 %, whiskers 5-95 %)", fontsize=10)
     fig.tight_layout()

@@ -5,8 +5,10 @@ import click
 
 
 @click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool (or on a Dask "
-                    "cluster, --dask) and report, per method, the median and 95th percentile of the registered "
-                    "validation error (mm). Writes DIR/montecarlo.csv, montecarlo-summary.csv and montecarlo.png.")
+                    "cluster, --dask) and report, per method, the median and 95th percentile of the validation "
+                    "error at held-out tracker points (mm), after fitting the base frame and the TCP (the figure "
+                    "to read) and after fitting the base frame alone. Writes DIR/montecarlo.csv, "
+                    "montecarlo-summary.csv and montecarlo.png.")
 @click.option("--trials", type=click.IntRange(1, 1_000_000), required=True, help="Number of trials (seeds).")
 @click.option("--workers", type=click.IntRange(1, 256), default=None, help="Worker processes (default: CPU count).")
 @click.option("--out", "out", default="perigon-montecarlo", show_default=True, type=click.Path(file_okay=False),
@@ -81,11 +83,13 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
              "montecarlo.png": figure(rows, names)}
     check_output_folder(out, "montecarlo", files, force=force)
     write_report_folder(out, files)
-    table = [[e["method"], e["trials"], e["before_mean_mm_median"], e["after_mean_mm_median"], e["after_mean_mm_p95"],
-              e["after_max_mm_median"], e["after_max_mm_p95"], f"{e['reduction_pct_median']:.1f}"] for e in summ]
-    click.echo(f"{trials} trials in {elapsed:.1f} s on {where} (true robot: {errors}); "
-               "registered validation error (mm)")
+    table = [[e["method"], e["trials"], e["before_tool_mean_mm_median"], e["after_tool_mean_mm_median"],
+              e["after_tool_mean_mm_p95"], e["after_tool_max_mm_median"], e["after_tool_max_mm_p95"],
+              f"{e['reduction_tool_pct_median']:.1f}", e["after_mean_mm_median"]] for e in summ]
+    click.echo(f"{trials} trials in {elapsed:.1f} s on {where} (true robot: {errors}); error at the held-out tracker "
+               "points (mm) after fitting the base frame and the TCP, the figure to read (as perigon demo); "
+               "last column: the base frame fitted alone")
     click.echo(format_table(["method", "trials", "before mean", "after mean (median)", "after mean (p95)",
-                             "after max (median)", "after max (p95)", "reduction % (median)"], table,
-                            floatfmt="{:.4f}"))
+                             "after max (median)", "after max (p95)", "reduction % (median)",
+                             "after mean, base fit (median)"], table, floatfmt="{:.4f}"))
     click.echo(f"wrote {out}/montecarlo.csv, montecarlo-summary.csv, montecarlo.png")
