@@ -112,15 +112,18 @@ _CHAINS: dict[tuple, _Chain] = {}
 
 
 def _chain(convention: str, params: np.ndarray) -> _Chain:
-    """The (cached) constants of a parameter table; checks the convention and the table's shape."""
-    if convention not in CONVENTIONS:
-        raise ValueError(f"unknown convention {convention!r}; expected one of {CONVENTIONS}")
+    """The (cached) constants of a parameter table; checks the convention and the table's shape.
+
+    The cache key holds the convention, the shape and the bytes of the table, so a hit is a table
+    already checked (the checks run on a miss only)."""
     params = np.asarray(params, dtype=float)
-    if params.ndim != 2 or params.shape[1] != 5:
-        raise ValueError(f"params must have shape (n, 5), got {params.shape}")
-    key = (convention, params.shape[0], params.tobytes())
+    key = (convention, params.shape, params.tobytes())
     chain = _CHAINS.get(key)
     if chain is None:
+        if convention not in CONVENTIONS:
+            raise ValueError(f"unknown convention {convention!r}; expected one of {CONVENTIONS}")
+        if params.ndim != 2 or params.shape[1] != 5:
+            raise ValueError(f"params must have shape (n, 5), got {params.shape}")
         chain = _build_chain(convention, params)
         while len(_CHAINS) >= CHAIN_CACHE_SIZE:
             try:
@@ -371,7 +374,7 @@ def forward_single(convention: str, params: np.ndarray, q: np.ndarray) -> np.nda
     """Flange pose (4, 4) for one joint vector q (n,) in radians; translation in mm."""
     chain = _chain(convention, params)
     q = np.asarray(q, dtype=float)
-    if q.shape != (chain.n,):
+    if q.ndim != 1 or q.shape[0] != chain.n:
         raise ValueError(f"q must have shape ({chain.n},), got {q.shape}")
     try:
         return np.array(_pose_scalar(chain, q.tolist()), dtype=float).reshape(4, 4)
