@@ -227,18 +227,18 @@ def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
         m = stop - start
         wm = w[:, :m]
         _joint_rotors(chain, q[start:stop], t[:, :m], h[:, :m], wm)
-        cur, nxt = bufs[0, :m], bufs[1, :m]
-        cur[...] = _IDENTITY34
+        wv = wm[:, :, None]
+        views = [(_columns01(b), b.reshape(-1, 4)) for b in (bufs[0, :m], bufs[1, :m])]
+        bufs[0, :m] = _IDENTITY34
+        k = 0                                     # bufs[k] holds the running frame
         for j in range(n):
-            if dh:
-                z = _columns01(cur)
-                np.multiply(z, wm[j][:, None], out=z)
-            np.matmul(cur.reshape(-1, 4), chain.factors[j], out=nxt.reshape(-1, 4))
-            cur, nxt = nxt, cur
-            if not dh:
-                z = _columns01(cur)
-                np.multiply(z, wm[j][:, None], out=z)
-        out[start:stop, :3] = cur
+            if dh:                                # frame <- frame Rz K_j
+                np.multiply(views[k][0], wv[j], out=views[k][0])
+            np.matmul(views[k][1], chain.factors[j], out=views[1 - k][1])
+            k = 1 - k
+            if not dh:                            # frame <- frame K_j Rz
+                np.multiply(views[k][0], wv[j], out=views[k][0])
+        out[start:stop, :3] = bufs[k, :m]
     return out
 
 
