@@ -210,7 +210,7 @@ class Reproduction:
             r = rows.get(name)
             paper = PAPER_TABLE1_IDENTIFIED.get(name)
             ours = r["delta"] if r and r["status"] != "unidentifiable" else None
-            out.append({"name": name, "unit": "mm" if name[0] in "ad" and not name.startswith("alpha") else "deg",
+            out.append({"name": name, "unit": "mm" if RobotModel.is_length(name) else "deg",
                         "preset": preset[name], "paper_identified": paper,
                         "paper_deviation": None if paper is None else paper - preset[name],
                         "perigon_identified": ours, "perigon_std": r["std"] if r else None,

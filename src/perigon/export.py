@@ -22,6 +22,7 @@ import numpy as np
 from .kinematics import A, ALPHA, BETA, D, THETA
 from .model import RobotModel
 from .poses import matrix_to_rpy
+from .transforms import homogeneous, rx, ry, rz
 
 #: the formula of joint j's transform in each convention (paper eq. 1 and Craig)
 CONVENTION_FORMULAS = {
@@ -36,30 +37,23 @@ DH_TABLE_HEADER = ("joint", "a_mm", "alpha_deg", "d_mm", "theta_deg", "beta_deg"
 
 
 def _rx(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[1.0, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1]])
+    return homogeneous(rx(t))
 
 
 def _ry(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[c, 0, s, 0], [0, 1.0, 0, 0], [-s, 0, c, 0], [0, 0, 0, 1]])
+    return homogeneous(ry(t))
 
 
 def _rz(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1]])
+    return homogeneous(rz(t))
 
 
 def _tx(v: float) -> np.ndarray:
-    t = np.eye(4)
-    t[0, 3] = v
-    return t
+    return homogeneous(translation=(v, 0.0, 0.0))
 
 
 def _tz(v: float) -> np.ndarray:
-    t = np.eye(4)
-    t[2, 3] = v
-    return t
+    return homogeneous(translation=(0.0, 0.0, v))
 
 
 def joint_origins(model: RobotModel) -> list[np.ndarray]:

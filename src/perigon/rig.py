@@ -306,11 +306,9 @@ def laser_direction_local(tilt: np.ndarray) -> np.ndarray:
 
 def laser_mount_rotation(tilt: np.ndarray) -> np.ndarray:
     """Ry(ty) Rx(tx): the rotation taking the flange z axis onto the beam (flange frame)."""
-    tx, ty = float(tilt[0]), float(tilt[1])
-    cx, sx, cy, sy = math.cos(tx), math.sin(tx), math.cos(ty), math.sin(ty)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    return ry @ rx
+    from .transforms import rx, ry
+
+    return ry(float(tilt[1])) @ rx(float(tilt[0]))
 
 
 def beam_lines(flange: np.ndarray, offset_mm: np.ndarray, tilt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

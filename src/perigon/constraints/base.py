@@ -13,6 +13,7 @@ from typing import Protocol
 import numpy as np
 
 from ..model import RobotModel
+from ..transforms import perpendicular_basis, skew  # noqa: F401  (re-exported for the constraints)
 
 ROBOT = "robot"
 
@@ -59,21 +60,3 @@ class Constraint(Protocol):
 
     def evaluate(self, state: State) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Residuals (m,) and, if ``state.want_jacobian``, {block name: (m, block size)}."""
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """(N, 3) vectors -> (N, 3, 3) cross-product matrices [v]x."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
-
-
-def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (N, 3) spanning the plane normal to unit vectors n (N, 3)."""
-    n = np.atleast_2d(n)
-    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
-    ea = np.cross(n, helper)
-    ea /= np.linalg.norm(ea, axis=1, keepdims=True)
-    return ea, np.cross(n, ea)

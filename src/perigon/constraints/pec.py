@@ -22,20 +22,12 @@ import math
 import numpy as np
 
 from ..rig import Rig
+from ..transforms import cross
 from .base import ROBOT, Block, State
 from .spots import LASER, PLANE, BeamSpots
 
 INDEXING = "indexing"
 INTERVALS = ("AB", "BC", "CD", "DA")
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Cross product along the last axis (np.cross has a large per-call overhead)."""
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
-    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
-    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
-    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    return out
 
 
 def indexing_block(free: bool) -> Block:
@@ -119,12 +111,12 @@ class PecAngles:
         mm = m[:, None, :]
         a_p = a - np.einsum("ski,ski->sk", a, np.broadcast_to(mm, a.shape))[..., None] * mm
         b_p = b - np.einsum("ski,ski->sk", b, np.broadcast_to(mm, b.shape))[..., None] * mm
-        cross = _cross(a_p, b_p)
-        theta = np.arctan2(np.einsum("ski,ski->sk", cross, np.broadcast_to(mm, cross.shape)),
+        ab = cross(a_p, b_p)
+        theta = np.arctan2(np.einsum("ski,ski->sk", ab, np.broadcast_to(mm, ab.shape)),
                            np.einsum("ski,ski->sk", a_p, b_p))
         mb = np.broadcast_to(mm, a_p.shape)
-        ga = -_cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
-        gb = _cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
+        ga = -cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
+        gb = cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
         return theta, ga, gb, pts
 
     def evaluate(self, state: State):

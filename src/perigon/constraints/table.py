@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rig import Rig
+from ..transforms import cross
 from .base import ROBOT, Block, State
 from .pec import INDEXING, indexing_block
 from .radius import RADIUS
@@ -98,7 +99,7 @@ class TableGeometry:
         w = e1 - np.einsum("mi,mi->m", e1, n)[:, None] * n
         wn = np.linalg.norm(w, axis=1, keepdims=True)
         a1 = w / wn
-        a2 = np.cross(n, a1)
+        a2 = cross(n, a1)
         return a1, a2, w, wn
 
     def evaluate(self, state: State):
@@ -141,7 +142,7 @@ class TableGeometry:
             dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_raw_norm
             dw = -np.einsum("mi,mi->m", self.e1, dn)[:, None] * n - np.einsum("mi,mi->m", self.e1, n)[:, None] * dn
             da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
-            da2 = np.cross(dn, a1) + np.cross(n, da1)
+            da2 = cross(dn, a1) + cross(n, da1)
             dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
         jac[PLANE] = spots.plane_columns(rows(d_p - dx_p), np.repeat(spots.group, 2))
         # table block: shifts and the zero angle, per placement

@@ -15,7 +15,8 @@ import numpy as np
 
 from ..measurements import TrackerPoints
 from ..model import RobotModel
-from .base import ROBOT, Block, State, skew
+from ..transforms import rx, rx_derivative, ry, ry_derivative, rz, rz_derivative, skew
+from .base import ROBOT, Block, State
 
 FRAME = "tracker_frame"
 TOOL = "tracker_tool"
@@ -29,21 +30,6 @@ def kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = np.sign(np.linalg.det(vt.T @ u.T))
     r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     return r, cd - r @ cs
-
-
-def _rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), np.array([[0, 0, 0], [0, -s, -c], [0, c, -s]])
-
-
-def _ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]), np.array([[-s, 0, c], [0, 0, 0], [-c, 0, -s]])
-
-
-def _rz(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]), np.array([[-s, -c, 0], [c, -s, 0], [0, 0, 0]])
 
 
 class TrackerPositions:
@@ -98,8 +84,7 @@ class TrackerPositions:
 
     def frame(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tracker-to-base rotation and translation for block values."""
-        (rx, _), (ry, _), (rz, _) = _rx(values[0]), _ry(values[1]), _rz(values[2])
-        return rx @ ry @ rz @ self.r0, self.t0 + values[3:]
+        return rx(values[0]) @ ry(values[1]) @ rz(values[2]) @ self.r0, self.t0 + values[3:]
 
     def evaluate(self, state: State):
         v = state.values[FRAME]
@@ -116,8 +101,9 @@ class TrackerPositions:
             return r, {}
         jr = robot.param_jacobian(self.points.q)
         d_robot = -(jr[:, :3] - skew(lever) @ jr[:, 3:]).reshape(-1, jr.shape[2])
-        (rx, drx), (ry, dry), (rz, drz) = _rx(v[0]), _ry(v[1]), _rz(v[2])
-        d_rots = (drx @ ry @ rz @ self.r0, rx @ dry @ rz @ self.r0, rx @ ry @ drz @ self.r0)
+        a, b, c = rx(v[0]), ry(v[1]), rz(v[2])
+        d_rots = (rx_derivative(v[0]) @ b @ c @ self.r0, a @ ry_derivative(v[1]) @ c @ self.r0,
+                  a @ b @ rz_derivative(v[2]) @ self.r0)
         d_frame = np.zeros((len(self.points), 3, 6))
         for k, dr in enumerate(d_rots):
             d_frame[:, :, k] = self.points.xyz @ dr.T

@@ -6,6 +6,7 @@ import math
 
 from ..experiments import DemoResult, demo_rows_text, noise_floor, preset_errors
 from ..identify import DEFAULT_THRESHOLD
+from ..model import RobotModel
 from . import _csv, figures, img_html, page, table_html
 
 
@@ -59,7 +60,7 @@ def parameter_table(result: DemoResult) -> tuple[list[str], list[list]]:
         headers += [f"{m} identified", f"{m} std"]
     rows = []
     for n in names:
-        unit = "mm" if n[0] in "ad" and not n.startswith("alpha") else "deg"
+        unit = "mm" if RobotModel.is_length(n) else "deg"
         row = [n, unit, preset.get(n, 0.0)]
         for res in result.results.values():
             r = {x["name"]: x for x in res.calibration.robot_rows()}.get(n)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from ..model import RobotModel
 from ..rig import STATIONS, beam_lines
 
 COLORS = {"nominal": "#888888", "pec": "#1f77b4", "radius": "#ff7f0e", "tracker": "#2ca02c",
@@ -57,7 +58,7 @@ def point_errors(results: dict, frame: str = "registered") -> bytes:
 def parameter_errors(preset: dict[str, float], results: dict, names: list[str]) -> bytes:
     """Identified parameter errors (+- 1 std) against the preset (true) errors (paper Table 1 / Fig. 5)."""
     plt = _plt()
-    lengths = [n for n in names if n[0] in "ad" and not n.startswith("alpha")]
+    lengths = [n for n in names if RobotModel.is_length(n)]
     angles = [n for n in names if n not in lengths]
     fig, axes = plt.subplots(2, 1, figsize=(9.0, 6.2))
     methods = list(results)
