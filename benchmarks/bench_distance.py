@@ -28,8 +28,8 @@ import numpy as np
 import scipy.linalg  # noqa: F401  (imported here so that the first timed solve does not pay for it)
 import scipy.optimize  # noqa: F401
 
-from perigon.constraints.distance import (calibrate_distance, fit_anchor_offset, length_residuals,
-                                          load_distance_session, residual_stats)
+from perigon.calibrate import calibrate
+from perigon.constraints.distance import fit_anchor_offset, length_residuals, load_distance_session, residual_stats
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "irb120-draw-wire" / "samples.csv"
 ROBOT = "abb-irb120"
@@ -43,9 +43,9 @@ def split(samples):
 
 
 def run(path: Path = DATA, losses=LOSSES) -> dict:
-    session = load_distance_session(path, ROBOT)
+    session = load_distance_session([path], ROBOT)
     ident, held = split(session.distance)
-    fit_session = replace(session, distance=ident)
+    fit_session = replace(session, distance=ident, datasets={"distance": [ident]})
     out = {"data": str(path), "robot": ROBOT, "rows": len(session.distance), "identification_rows": len(ident),
            "held_out_rows": len(held), "identification_file_rows": [int(ident.rows[0]), int(ident.rows[-1])],
            "held_out_file_rows": [int(held.rows[0]), int(held.rows[-1])], "results": {}}
@@ -54,16 +54,16 @@ def run(path: Path = DATA, losses=LOSSES) -> dict:
         anchor0, offset0 = fit_anchor_offset(ident, session.nominal, loss=loss)
         t_before = time.perf_counter() - t0
         t0 = time.perf_counter()
-        cal = calibrate_distance(fit_session, loss=loss)
+        cal = calibrate(fit_session, "distance", loss=loss)
         t_after = time.perf_counter() - t0
         before = residual_stats(length_residuals(session.nominal, held, anchor0, offset0))
         after = residual_stats(length_residuals(cal.model, held, cal.extra["anchor_mm"],
                                                 cal.extra["length_offset_mm"], cal.extra["tool_mm"]))
-        hard = calibrate_distance(fit_session, loss=loss, prior="none")
+        hard = calibrate(fit_session, "distance", loss=loss, prior="none")
         after_hard = residual_stats(length_residuals(hard.model, held, hard.extra["anchor_mm"],
                                                      hard.extra["length_offset_mm"], hard.extra["tool_mm"]))
         hard_rows = {r["name"]: r for r in hard.robot_rows()}
-        tool_cal = calibrate_distance(fit_session, loss=loss, free_tool=True)
+        tool_cal = calibrate(fit_session, "distance", loss=loss, free_tool=True)
         after_tool = residual_stats(length_residuals(tool_cal.model, held, tool_cal.extra["anchor_mm"],
                                                      tool_cal.extra["length_offset_mm"], tool_cal.extra["tool_mm"]))
         rows = {r["name"]: r for r in cal.robot_rows()}

@@ -53,9 +53,9 @@ def main() -> None:
                "combined": (None, None)}
     for method, (what, limit) in targets.items():
         t_cal = best_of(lambda: calibrate(ses, method)) * 1e3
-        cons, kinds = build_constraints(method, ses)
+        cons = build_constraints(method, ses)
         problem = Problem(nominal, cons, default_candidates(nominal))
-        sel = select_parameters(problem, kinds=kinds)
+        sel = select_parameters(problem)
         t_sol = best_of(lambda: solve(problem, sel.kept)) * 1e3
         if what is None:
             print(f"{method:10}  {t_cal:14.1f}  {t_sol:11.1f}  {'-':>14}")

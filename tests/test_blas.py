@@ -56,9 +56,9 @@ def test_identify_solve_runs_on_one_thread(two_threads, monkeypatch):
     nominal = load_robot("er3b-c30")
     sim = simulate(nominal, default_rig(), sets=2, seed=0, tracker_points=20)
     ses = Session(nominal=nominal, nominal_id="er3b-c30", tracker=sim.tracker_calibration)
-    cons, kinds = build_constraints("tracker", ses)
+    cons = build_constraints("tracker", ses)
     problem = identify.Problem(nominal, cons, identify.default_candidates(nominal))
-    sel = identify.select_parameters(problem, kinds=kinds)
+    sel = identify.select_parameters(problem)
     seen = []
     evaluate = identify.Problem.evaluate
 

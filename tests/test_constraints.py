@@ -51,7 +51,7 @@ def perturbed(problem: Problem, rng) -> np.ndarray:
 
 @pytest.mark.parametrize("method", ["pec", "radius", "tracker", "combined"])
 def test_jacobians_match_finite_differences(method):
-    cons, _ = build_constraints(method, SESSION)
+    cons = build_constraints(method, SESSION)
     problem = Problem(NOMINAL, cons, default_candidates(NOMINAL) + [f"beta{j}" for j in (1, 3, 4, 5)])
     rng = np.random.default_rng(1)
     fd_check(problem, perturbed(problem, rng))
@@ -72,7 +72,7 @@ def test_pec_residual_is_the_exact_angle_deviation():
                    world_options={"indexing_error_deg": [0.02, -0.01, 0.005, -0.015]})
     spots = BeamSpots(sim.measurements, RIG, NOMINAL, plane_mode="set")
     pec = PecAngles(spots, RIG)
-    vals = {b.name: b.x0 for b in pec.blocks()}
+    vals = {b: b.x0 for b in pec.blocks()}
     state = State(robot=sim.world.robot, values=vals, want_jacobian=False)
     r, _ = pec.evaluate(state)
     assert len(INTERVALS) == 4
@@ -85,7 +85,7 @@ def test_pec_residual_is_the_exact_angle_deviation():
 def test_printed_paper_equations_vanish_at_sixty_degrees_not_ninety():
     """H of eq. (11) is |AB|^2 - 2 OA.OB: 2 R^2 at the rig's right angles (so eqs. 10-14 push away)."""
     spots = BeamSpots(SIM.measurements, RIG, NOMINAL, plane_mode="set")
-    vals = {b.name: b.x0 for b in spots.blocks()}
+    vals = {b: b.x0 for b in spots.blocks()}
     cols = np.arange(30)
     _, h = g_and_h(spots, SIM.world.robot, vals, cols)
     assert np.allclose(h, 2 * RIG.radius_mm ** 2, rtol=1e-3)
@@ -101,8 +101,8 @@ def test_printed_paper_equations_vanish_at_sixty_degrees_not_ninety():
 def test_tracker_with_known_frame_residual_is_zero_at_truth_without_noise():
     sim = simulate(NOMINAL, RIG, sets=1, seed=0, noise=NoiseSettings.off(), tracker_points=20)
     ses = Session(nominal=NOMINAL, nominal_id="er3b-c30", rig=RIG, tracker=sim.tracker_calibration)
-    cons, _ = build_constraints("tracker", ses, tracker_frame="known")
-    vals = {b.name: b.x0 for b in cons[0].blocks()}
+    cons = build_constraints("tracker", ses, tracker_frame="known")
+    vals = {b: b.x0 for b in cons[0].blocks()}
     r, _ = cons[0].evaluate(State(robot=sim.world.robot, values=vals, want_jacobian=False))
     assert np.abs(r).max() < 1e-9
     r_nom, _ = cons[0].evaluate(State(robot=NOMINAL, values=vals, want_jacobian=False))
@@ -113,7 +113,7 @@ def table_truth_values(con, sim):
     """The table-geometry blocks at the simulated truth (plane tilts and offset, table shift and zero
     angle per placement, PSD1 offset, radius, indexing errors, laser mounting)."""
     spots, w = con.spots, sim.world
-    vals = {b.name: b.x0.copy() for b in con.blocks()}
+    vals = {b: b.x0.copy() for b in con.blocks()}
     for p, (nominal_pl, true_pl) in enumerate(zip(RIG.placements, w.placements)):
         n0, ea, eb = spots.n0_group[p], spots.ea_group[p], spots.eb_group[p]
         axis = true_pl.axis
@@ -124,12 +124,12 @@ def table_truth_values(con, sim):
         e2 = np.cross(axis, e1)
         shift = true_pl.center - nominal_pl.center - h * axis
         gamma = math.atan2(true_pl.zero_direction @ e2, true_pl.zero_direction @ e1)
-        vals["psd_plane"][3 * p:3 * p + 3] = (a, b, h)
-        vals["table"][3 * p:3 * p + 3] = (shift @ e1, shift @ e2, gamma)
-    vals["psd1"][:] = w.psd1_offset_mm
-    vals["radius"][:] = w.radius_mm
-    vals["indexing"][:] = w.indexing_error[:3]
-    vals["laser"][:4] = (*w.laser_offset_mm, *w.laser_tilt)
+        vals[spots.plane][3 * p:3 * p + 3] = (a, b, h)
+        vals[con.table][3 * p:3 * p + 3] = (shift @ e1, shift @ e2, gamma)
+    vals[con.psd1][:] = w.psd1_offset_mm
+    vals[con.radius][:] = w.radius_mm
+    vals[con.indexing][:] = w.indexing_error[:3]
+    vals[spots.laser][:4] = (*w.laser_offset_mm, *w.laser_tilt)
     return vals
 
 
@@ -145,7 +145,7 @@ def test_table_geometry_is_zero_for_the_truth_and_not_for_the_nominal():
     con = TableGeometry(spots, RIG, NOMINAL)
     vals = table_truth_values(con, sim)
     r_true, _ = con.evaluate(State(robot=sim.world.robot, values=vals, want_jacobian=False))
-    nominal_vals = {b.name: b.x0 for b in con.blocks()}
+    nominal_vals = {b: b.x0 for b in con.blocks()}
     r_nom, _ = con.evaluate(State(robot=NOMINAL, values=nominal_vals, want_jacobian=False))
     assert np.abs(r_true).max() < 2e-3          # the servo's 1 um tolerance, nothing else
     assert np.abs(r_nom).max() > 0.05
@@ -166,7 +166,7 @@ def test_table_geometry_whitening_counts_each_pose_once():
 
 
 def test_robot_block_jacobian_uses_every_parameter_column():
-    cons, _ = build_constraints("tracker", SESSION)
+    cons = build_constraints("tracker", SESSION)
     problem = Problem(NOMINAL, cons, default_candidates(NOMINAL))
     _, jac = problem.evaluate(problem.x0)
     cols = [problem.names.index(n) for n in ("a2", "d4", "alpha2", "theta3")]

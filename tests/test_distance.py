@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from perigon.calibrate import Session
+from perigon.calibrate import Session, calibrate
 from perigon.cli import main
 from perigon.constraints.base import ROBOT, State
-from perigon.constraints.distance import (ANCHOR, OFFSET, TOOL, DistanceLengths, calibrate_distance, fit_anchor_offset,
+from perigon.constraints.distance import (DistanceLengths, fit_anchor_offset,
                                           length_residuals, load_distance_session, residual_stats, sphere_fit)
 from perigon.errors import InputError
 from perigon.measurements import DistanceSamples, read_distance
@@ -63,7 +63,8 @@ def test_jacobian_matches_finite_differences():
     samples = _samples(true, _poses(25, 1), resolution_deg=0.1)
     con = DistanceLengths(samples, nominal)
     # a tool offset off the flange centre, so the lever terms of the Jacobian are exercised too
-    values = {ANCHOR: ANCHOR_TRUE + [1.0, -2.0, 3.0], OFFSET: np.array([4.0]), TOOL: np.array([12.0, -5.0, 30.0])}
+    values = {con.anchor: ANCHOR_TRUE + [1.0, -2.0, 3.0], con.offset: np.array([4.0]),
+              con.tool: np.array([12.0, -5.0, 30.0])}
     model = true
     r, jac = con.evaluate(State(robot=model, values=values))
     # robot block: every one of the 5n parameters
@@ -78,7 +79,7 @@ def test_jacobian_matches_finite_differences():
         rm, _ = con.evaluate(State(robot=model.with_vector(vm), values=values, want_jacobian=False))
         num[:, k] = (rp - rm) / (2 * h)
     assert np.max(np.abs(jac[ROBOT] - num)) < 1e-5 * max(1.0, np.abs(num).max())
-    for block, size in ((ANCHOR, 3), (OFFSET, 1), (TOOL, 3)):
+    for block, size in ((con.anchor, 3), (con.offset, 1), (con.tool, 3)):
         numb = np.zeros((r.size, size))
         for k in range(size):
             vp = {**values, block: values[block].copy()}
@@ -131,7 +132,7 @@ def test_calibration_recovers_the_robot_and_anchor():
     samples = _samples(true, q, resolution_deg=0.001, noise_mm=0.01, seed=5)
     held = _samples(true, _poses(200, 6), resolution_deg=0.001, noise_mm=0.01, seed=6)
     session = Session(nominal=nominal, nominal_id="abb-irb120", distance=samples)
-    cal = calibrate_distance(session)
+    cal = calibrate(session, "distance")
     assert cal.solution.converged
     a_nom, o_nom = fit_anchor_offset(samples, nominal)
     before = residual_stats(length_residuals(nominal, held, a_nom, o_nom))["rms_mm"]
@@ -155,12 +156,12 @@ def test_fixed_offset_keeps_it_zero():
     nominal, true = _true_robot()
     samples = _samples(true, _poses(300, 8), resolution_deg=0.01)
     samples = replace(samples, length=samples.length + OFFSET_TRUE)     # L is now the whole distance
-    cal = calibrate_distance(Session(nominal=nominal, nominal_id="abb-irb120", distance=samples),
-                             fix="length_offset")
+    cal = calibrate(Session(nominal=nominal, nominal_id="abb-irb120", distance=samples), "distance",
+                    fixed={"length_offset"})
     assert cal.extra["length_offset_mm"] == 0.0 and "length_offset_std_mm" not in cal.extra
     assert np.allclose(cal.extra["anchor_mm"], ANCHOR_TRUE, atol=0.5)
     with pytest.raises(InputError, match="--fix"):
-        calibrate_distance(Session(nominal=nominal, nominal_id="abb-irb120", distance=samples), fix="anchor")
+        calibrate(Session(nominal=nominal, nominal_id="abb-irb120", distance=samples), "distance", fixed={"anchor"})
 
 
 # ---------------------------------------------------------------------- files

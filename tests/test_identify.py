@@ -50,7 +50,7 @@ def noisy():
 def test_tracker_recovers_the_truth_in_the_identifiable_subspace(clean):
     """--prior none and the reflector known (at the flange, as simulated): the exact algebra."""
     sim, ses = clean
-    cal = calibrate(ses, "tracker", prior="none", tool_free=False)
+    cal = calibrate(ses, "tracker", prior="none", fixed={"tool"})
     assert cal.solution.converged
     assert cal.residual_rms < 1e-9
     # everything a flange position can show is the truth: new configurations, registered
@@ -91,7 +91,7 @@ def test_pec_drives_its_residual_to_zero_and_matches_the_truth_projection(clean)
     cal = calibrate(ses, "pec", prior="none")
     assert cal.solution.converged
     # table indexing errors are part of the (noise-free) world: a few thousandths of a degree
-    cons, _ = build_constraints("pec", ses)
+    cons = build_constraints("pec", ses)
     problem = Problem(NOMINAL, cons, default_candidates(NOMINAL))
     r_fit = problem.raw_residuals(cal.solution.x)[0]
     r_nom = problem.raw_residuals(problem.x0)[0]
@@ -148,14 +148,14 @@ def test_radius_sees_the_scale_but_not_the_base(noisy):
 
 def test_tracker_with_estimated_frame_names_theta1_and_d1(noisy):
     _, ses = noisy
-    cal = calibrate(ses, "tracker", tool_free=False)
+    cal = calibrate(ses, "tracker", fixed={"tool"})
     dropped = set(cal.unidentifiable())
     assert {"theta1", "d1"} <= dropped
     assert "tracker frame" in dict(cal.dropped())["theta1"]
     assert "d6" not in dropped        # a tracker on the flange point itself sees d6 ...
     free_tool = calibrate(ses, "tracker")
     assert "d6" in set(free_tool.unidentifiable())      # ... a reflector of unknown offset does not
-    known = calibrate(ses, "tracker", tracker_frame="known", tool_free=False)
+    known = calibrate(ses, "tracker", tracker_frame="known", fixed={"tool"})
     assert "theta1" not in set(known.unidentifiable())
 
 
@@ -178,9 +178,9 @@ def test_tracker_standard_deviations_are_honest():
 
 def test_selection_orders_nuisance_blocks_first(noisy):
     _, ses = noisy
-    cons, kinds = build_constraints("tracker", ses)
+    cons = build_constraints("tracker", ses)
     problem = Problem(NOMINAL, cons, default_candidates(NOMINAL))
-    sel = select_parameters(problem, kinds=kinds)
+    sel = select_parameters(problem)
     frame = [k for k, b in enumerate(problem.block_of) if b == "tracker_frame"]
     assert sel.kept[frame].all()
     assert not sel.kept[problem.names.index("theta1")]

@@ -118,9 +118,9 @@ def test_a_solver_that_runs_out_of_iterations_is_not_converged():
 
     sim = simulate(NOMINAL, default_rig(), sets=3, seed=1, tracker_points=10)
     ses = Session(nominal=NOMINAL, nominal_id="er3b-c30", tracker=sim.tracker_calibration)
-    cons, kinds = build_constraints("tracker", ses)
+    cons = build_constraints("tracker", ses)
     problem = identify.Problem(NOMINAL, cons, identify.default_candidates(NOMINAL))
-    sel = identify.select_parameters(problem, kinds=kinds)
+    sel = identify.select_parameters(problem)
     sol = identify.solve(problem, sel.kept, max_nfev=2)
     assert not sol.converged and sol.status == 0 and sol.message
     assert identify.solve(problem, sel.kept).converged

@@ -225,7 +225,7 @@ def test_known_tool_length_and_mounting_reach_tracker_class_after_base_fit(plan1
     (no TCP fit) is tracker class."""
     means = []
     for seed in SEEDS:
-        _, _, _, v = run(plan10.plan, seed, errors=known_tool, laser_free=False)
+        _, _, _, v = run(plan10.plan, seed, errors=known_tool, fixed={"laser"})
         means.append(v["registered"]["calibrated"]["mean_mm"])
     assert np.mean(means) <= 0.04, means
 

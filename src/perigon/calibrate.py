@@ -1,619 +1,137 @@
-"""Calibration methods: read a session, build the method's constraints, identify, make the model.
+"""The one calibration pipeline: every method is the same four steps on its own constraints.
 
-Methods:
+1. **fit the nuisance**: the method's constraints are stacked into a `Problem`; the nuisance blocks
+   (anchors, tracker frame, table placement, laser mounting, ...) that the data determine are fitted
+   with the robot held at its nominal values (what the nominal model achieves, and a good start);
+2. **select or regularise**: `identify.select_parameters` says in words what the data cannot
+   determine; by default every candidate parameter then carries the prior (`identify.Prior`),
+   with ``--prior none`` the parameters the data cannot determine are held at nominal;
+3. **solve**: Levenberg-Marquardt on the whitened residuals (and the prior's rows) from step 1;
+4. **report**: a `Calibration`, with the method's own entries (`Method.report`), the predicted
+   accuracy and the ``[calibration]`` table written into the model (`calibration.finish`).
+
+A method is a `Method` of perigon.registry (constraints, data, options, the blocks ``--fix`` may
+hold); a method with its own solver (``pec-paper``, the paper's printed equations) replaces steps
+1-3. The methods:
 
 * ``pec``: the paper's method in its consistent form (exact angles, every interval taken as the
-  nominal 90 deg, i.e. a perfect table), spots on per-set planes;
+  nominal 90 deg, i.e. a perfect table);
 * ``pec-paper``: the printed eqs. (10)-(14) on the eq. (12) parameters (for comparison);
 * ``radius``: |X_k - X_O| = R (the paper's comparison method);
-* ``tracker``: laser-tracker flange positions, tracker frame estimated (or known);
-* ``combined``: pec + radius + point coincidence (+ tracker if given) with the table indexing
-  errors (closure sum = 0), PSD planes per placement and the laser mounting as free nuisance blocks;
-* ``distance``: |p - anchor| = L + offset (draw-wire sensor, ballbar), anchor and offset free.
+* ``tracker``: laser-tracker reflector positions, tracker frame and reflector offset estimated;
+* ``combined``: the full-rig estimator (the table geometry; + tracker points if given);
+* ``distance``: |p - anchor| = L + offset (draw-wire sensors, ballbar), one sensor per file;
+* ``sphere``: touch-probe points on spheres of known radius, one sphere per file.
 """
 from __future__ import annotations
 
-import datetime as _dt
 import math
-import os
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .constraints.base import ROBOT
+from .calibration import Calibration, calibrated_model, finish, nominal_of  # noqa: F401  (the public names)
+from .constraints.base import ROBOT, Method
 from .errors import InputError
-from .identify import (DEFAULT_THRESHOLD, PAPER_PARAMS, Prior, Problem, Selection, Solution, default_candidates,
-                       determined_by, parse_params, prior_vector, resolve_prior, select_parameters, solve)
-from .measurements import (DistanceSamples, Measurements, TrackerPoints, check_against, check_tracker_against,
-                           read_measurements, read_tracker)
-from .model import RobotModel, builtin_names, load_robot
-from .rig import Rig, load_rig
+from .identify import (DEFAULT_THRESHOLD, LOSSES, Problem, default_candidates, parse_params, prior_vector,
+                       resolve_prior, select_parameters, solve)
+from .registry import REGISTRY, method_named
+from .session import Session, load_session  # noqa: F401  (the public names)
 
-METHODS = ("pec", "pec-paper", "radius", "tracker", "combined", "distance")
-PSD_METHODS = ("pec", "pec-paper", "radius", "combined")
-
-
-@dataclass
-class Session:
-    """What a calibration reads: the nominal robot and the measured data (any of them may be None)."""
-
-    nominal: RobotModel
-    nominal_id: str
-    rig: Rig | None = None
-    measurements: Measurements | None = None
-    tracker: TrackerPoints | None = None
-    distance: DistanceSamples | None = None
-    source: str = ""
+METHODS = tuple(REGISTRY)
+#: robust losses: rows beyond this many whitened sigmas are down-weighted
+F_SCALE = 3.0
 
 
-def load_session(folder: str | Path, *, robot: str | None = None, tracker: str | None = None,
-                 need_psd: bool = True, need_tracker: bool = False) -> Session:
-    """Read a folder as written by `perigon simulate` (or filled in by hand for a real rig)."""
-    folder = Path(folder)
-    if not folder.exists():
-        raise InputError("no such folder", path=str(folder))
-    if not folder.is_dir():
-        raise InputError("expected a folder holding measurements.csv and rig.toml", path=str(folder))
-    rig = None
-    rig_path = folder / "rig.toml"
-    if rig_path.exists():
-        rig = load_rig(rig_path)
-    elif need_psd:
-        raise InputError("missing rig.toml (the rig as you know it; see examples/)", path=str(folder))
-    nominal_id = robot or (rig.robot if rig else None)
-    if nominal_id is None:
-        raise InputError("no robot given: pass --robot or name it in rig.toml", path=str(folder))
-    if robot is None and rig is not None and nominal_id not in builtin_names():
-        spec = Path(nominal_id)
-        spec = spec if spec.is_absolute() else folder / spec
-        if not spec.is_file():
-            raise InputError(f"robot = {nominal_id!r} is neither a built-in robot ({', '.join(builtin_names())}) "
-                             "nor a robot file beside rig.toml", path=str(rig_path))
-        nominal_id = str(spec)
-    nominal = load_robot(nominal_id)
-    meas = None
-    if need_psd:
-        mpath = folder / "measurements.csv"
-        meas = read_measurements(mpath, nominal.n_joints, raw_scale_mm=rig.psd_raw_scale_mm)
-        check_against(meas, nominal, rig, str(mpath))
-    trk = None
-    tpath = Path(tracker) if tracker else folder / "tracker-calibration.csv"
-    if need_tracker:
-        if not tpath.exists():
-            raise InputError("missing tracker calibration points (give --tracker FILE)", path=str(tpath))
-        trk = read_tracker(tpath, nominal.n_joints)
-    elif tracker:
-        trk = read_tracker(tpath, nominal.n_joints)
-    if trk is not None:
-        check_tracker_against(trk, nominal, str(tpath))
-    return Session(nominal=nominal, nominal_id=nominal_id, rig=rig, measurements=meas, tracker=trk,
-                   source=str(folder))
+def method_options(spec: Method, options: dict) -> dict:
+    """The method's options with their defaults filled in (``fixed``: the blocks held fixed); an
+    option the method does not take is an InputError naming the methods that do."""
+    known = {o.dest: o for o in spec.options}
+    out = {dest: o.default for dest, o in known.items()}
+    fixed = options.get("fixed") or set()
+    if isinstance(fixed, str):
+        fixed = {v.strip() for v in fixed.split(",") if v.strip()}
+    fixed = set(fixed)
+    unknown = fixed - set(spec.fixable)
+    if unknown:
+        choose = f"choose from {', '.join(spec.fixable)}" if spec.fixable else "it has no blocks to fix"
+        raise InputError(f"--fix: {', '.join(sorted(unknown))} cannot be fixed for --method {spec.name}; {choose}")
+    for dest, value in options.items():
+        if dest == "fixed":
+            continue
+        if dest not in known:
+            takers = sorted(m.name for m in REGISTRY.values() if any(o.dest == dest for o in m.options))
+            flag = "--" + dest.replace("_", "-")
+            where = f"--method {', '.join(takers)}" if takers else "no method"
+            raise InputError(f"{flag} applies to {where}, not to --method {spec.name}")
+        out[dest] = value
+    out["fixed"] = fixed
+    return out
 
 
-@dataclass
-class Calibration:
-    method: str
-    session: Session
-    model: RobotModel
-    problem: Problem | None
-    selection: Selection | None
-    solution: Solution
-    params_mode: str
-    candidates: list[str]
-    residual_rms: float
-    residual_unit: str
-    notes: list[str] = field(default_factory=list)
-    #: method-specific entries added to the [calibration] table and the --json report (e.g. the
-    #: distance method's anchor_mm, length_offset_mm and its [calibration.distance] statistics)
-    extra: dict = field(default_factory=dict)
-    #: the prior on the robot parameters (None: hard selection, ``--prior none``)
-    prior: Prior | None = None
-
-    # -------------------------------------------------------------- reporting
-    def robot_rows(self) -> list[dict]:
-        """One row per candidate parameter: name, unit, nominal, identified, delta, std (posterior),
-        prior_std (mm / deg), determined_by ("data", "data and prior", "prior") and status."""
-        nominal = self.session.nominal
-        names = nominal.param_names()
-        vec0, vec = nominal.vector(), self.model.vector()
-        std = self.robot_std()
-        prior = self.prior.sd(nominal) if self.prior is not None else None
-        unident = set(self.unidentifiable())
-        rows = []
-        for name in self.candidates:
-            k = names.index(name)
-            length = RobotModel.is_length(name)
-            conv = (lambda v: v) if length else math.degrees
-            s = std.get(name)
-            row = {"name": name, "unit": "mm" if length else "deg", "nominal": _clean(conv(vec0[k])),
-                   "identified": _clean(conv(vec[k])), "delta": _clean(conv(vec[k] - vec0[k])),
-                   "std": None if s is None or not math.isfinite(s) else _clean(conv(s)),
-                   "status": "unidentifiable" if name in unident else "identified"}
-            if prior is not None:
-                row["prior_std"] = _clean(conv(prior[k]))
-                row["determined_by"] = self.determination().get(name, "prior")
-                if row["determined_by"] == "data and prior":
-                    row["status"] = "partly identified"
-            else:
-                row["determined_by"] = "prior" if name in unident else "data"
-            rows.append(row)
-        return rows
-
-    def determination(self) -> dict[str, str]:
-        """Per free robot parameter: "data", "data and prior" or "prior" (posterior vs prior sd)."""
-        if self.problem is None or self.solution.prior_sd is None:
-            return {}
-        out = {}
-        for k in np.flatnonzero(self.solution.free):
-            if self.problem.block_of[k] == ROBOT:
-                out[self.problem.names[k]] = determined_by(float(self.solution.std[k]),
-                                                           float(self.solution.prior_sd[k]))
-        return out
-
-    def free_names(self) -> list[str]:
-        """Robot parameters the solver moved (with a prior: every candidate)."""
-        if self.problem is None:
-            return [n for n in self.candidates]
-        return [self.problem.names[k] for k in np.flatnonzero(self.solution.free)
-                if self.problem.block_of[k] == ROBOT]
-
-    def identified_names(self) -> list[str]:
-        """Robot parameters the data determine (with a prior: posterior sd at most half the prior's;
-        the "partly identified" ones, between half and 0.9 times, are in `partly_identified_names`)."""
-        if self.prior is not None and self.problem is not None:
-            det = self.determination()
-            return [n for n in self.free_names() if det.get(n) == "data"]
-        unident = set(self.unidentifiable())
-        return [n for n in self.free_names() if n not in unident]
-
-    def partly_identified_names(self) -> list[str]:
-        """Robot parameters that data and prior determine together (0.5 < posterior/prior sd < 0.9)."""
-        det = self.determination()
-        return [n for n in self.free_names() if det.get(n) == "data and prior"]
-
-    def directions_determined(self) -> int | None:
-        """How many independent combinations of the robot parameters the data determine better than
-        the prior does (singular values above 1 of the whitened data Jacobian with columns scaled by
-        the prior sd, nuisance unknowns marginalised); None without a prior."""
-        if self.prior is None or self.problem is None or self.solution.covariance.size == 0:
-            return None
-        free = np.flatnonzero(self.solution.free)
-        rob = np.array([self.problem.block_of[k] == ROBOT for k in free])
-        sd = self.solution.prior_sd[free]
-        cov = self.solution.covariance
-        # posterior precision minus prior precision over the robot columns = the data's information
-        post_prec = np.linalg.pinv(cov[np.ix_(rob, rob)], hermitian=True)
-        d = sd[rob]
-        data = post_prec - np.diag(1.0 / d ** 2)
-        ev = np.linalg.eigvalsh(d[:, None] * data * d[None, :])
-        return int(np.sum(ev > 1.0))
-
-    def robot_std(self) -> dict[str, float]:
-        if self.problem is None:
-            return {}
-        return {self.problem.names[k]: float(self.solution.std[k]) for k in np.flatnonzero(self.solution.free)
-                if self.problem.block_of[k] == ROBOT}
-
-    def dropped(self) -> list[tuple[str, str]]:
-        """(name, reason in words) of every unknown that the data do not determine."""
-        if self.selection is None:
-            free = set(self.candidates)
-            return [(n, "not in the paper's eq. (12) parameter set") for n in
-                    default_candidates(self.session.nominal) if n not in free]
-        if self.prior is None:
-            return self.selection.dropped
-        causes = self.selection.causes
-        robot_names = set(self.session.nominal.param_names())
-        det = self.determination()
-        std = self.robot_std()
-        names = self.session.nominal.param_names()
-        prior = dict(zip(names, self.prior.sd(self.session.nominal)))
-        delta = dict(zip(names, self.model.vector() - self.session.nominal.vector()))
-        out = []
-        for name in self.candidates:
-            if det.get(name) != "prior":
-                continue
-            length = RobotModel.is_length(name)
-            conv = (lambda v: v) if length else math.degrees
-            unit = "mm" if length else "deg"
-            why = causes.get(name) or (f"the data barely constrain it (posterior sd {conv(std[name]):.3g} {unit} "
-                                       f"against the prior's {conv(prior[name]):.3g} {unit})")
-            if abs(delta[name]) <= 0.05 * prior[name]:
-                then = "it stays at its nominal value (the prior's)"
-            else:
-                then = (f"on its own it keeps the prior's uncertainty, yet it moved by {conv(delta[name]):+.3g} {unit} "
-                        "as part of combinations of parameters that the data do determine")
-            out.append((name, f"{why}; {then}"))
-        out += [(n, w) for n, w in self.selection.dropped if n not in robot_names]
-        return out
-
-    def unidentifiable(self) -> list[str]:
-        robot_names = set(self.session.nominal.param_names())
-        if self.prior is not None and self.problem is not None:
-            det = self.determination()
-            return [n for n in self.candidates if det.get(n, "prior") == "prior"]
-        free = set(self.free_names())
-        return [n for n, _ in self.dropped() if n in robot_names and n not in free]
-
-    def robot_covariances(self) -> tuple[np.ndarray, np.ndarray]:
-        """(prior, posterior) covariance (5n, 5n) of the robot parameter error, vector order, mm and rad.
-
-        The prior is the calibration's (perigon's defaults where it used none) on the candidates;
-        the posterior is the solution's covariance on the parameters it estimated and the prior on
-        those it held at nominal (their error is still there, just not estimated)."""
-        nominal = self.session.nominal
-        names = nominal.param_names()
-        sd = (self.prior or Prior()).sd(nominal)
-        cand = np.array([n in set(self.candidates) for n in names])
-        prior = np.diag(np.where(cand, sd, 0.0) ** 2)
-        post = prior.copy()
-        if self.problem is None or self.solution.covariance.size == 0:
-            return prior, post
-        o = self.problem.offsets[ROBOT]
-        free = np.flatnonzero(self.solution.free)
-        pos = {k: i for i, k in enumerate(free)}
-        est = [k - o for k in free if self.problem.block_of[k] == ROBOT]
-        rows = [pos[k + o] for k in est]
-        est = np.array(est, dtype=int)
-        post[np.ix_(est, np.arange(len(names)))] = 0.0
-        post[np.ix_(np.arange(len(names)), est)] = 0.0
-        post[np.ix_(est, est)] = self.solution.covariance[np.ix_(rows, rows)]
-        return prior, post
-
-    def predicted(self, q: np.ndarray | None = None, where: str | None = None) -> dict:
-        """Predicted RMS position error [mm] before and after calibration, from the covariances alone
-        (no truth, no validation data), over the configurations q (default: the tracker points of the
-        session, else `predict.default_workspace`): the `calibrate --json` "predicted".
-
-        Each figure is what a laser-tracker validation at those configurations would report as RMS:
-        the model's error (prior covariance before, posterior after) with the robot's repeatability
-        and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
-        alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
-        frame and TCP fitted; after_absolute_mm: neither."""
-        from .predict import default_workspace, noise_floor_mm, predict
-
-        nominal = self.session.nominal
-        if q is None and self.session.tracker is not None:
-            q, where = self.session.tracker.q, where or "the session's tracker points"
-        if q is None:
-            q, where = default_workspace(nominal), where or ("200 configurations spread over the robot's working "
-                                                            "volume in front of its base")
-        prior, post = self.robot_covariances()
-        floor = noise_floor_mm(nominal, q, _noise(self.session))
-        out = {}
-        for label, extra in (("", floor), ("model_only", 0.0)):
-            before = predict(nominal, prior, q, extra)
-            after = predict(self.model, post, q, extra)
-            doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
-                   "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),
-                   "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm)}
-            if label:
-                out[label] = doc
-            else:
-                out.update(doc)
-        out.update({"noise_floor_mm": _clean(floor), "workspace": where, "points": int(q.shape[0]),
-                    "prior": (self.prior or Prior()).describe()})
-        return out
-
-    def nuisance(self) -> dict[str, dict]:
-        """Estimated nuisance values (file units) per block, for the report and the model file."""
-        if self.problem is None:
-            return {}
-        out = {}
-        vals = self.problem.values(self.solution.x)
-        for b in self.problem.blocks:
-            if b.name == ROBOT or not np.any(self.solution.free[self.problem.offsets[b.name]:
-                                                                 self.problem.offsets[b.name] + b.size]):
-                continue
-            o = self.problem.offsets[b.name]
-            entry = {}
-            for i, (n, u) in enumerate(zip(b.names, b.units)):
-                v, s = vals[b.name][i], self.solution.std[o + i]
-                if u == "rad":
-                    entry[f"{n}_deg"] = _clean(math.degrees(v))
-                    if math.isfinite(s):
-                        entry[f"{n}_std_deg"] = _clean(math.degrees(s))
-                elif u == "rad/h":
-                    entry[f"{n}_deg_per_h"] = _clean(math.degrees(v))
-                else:
-                    entry[f"{n}_{u}"] = _clean(v)
-                    if math.isfinite(s):
-                        entry[f"{n}_std_{u}"] = _clean(s)
-            if b.name == "indexing":
-                eps = np.concatenate((vals[b.name], [-vals[b.name].sum()]))
-                entry["eps_DA_deg"] = _clean(math.degrees(eps[3]))
-            out[b.name] = entry
-        return out
-
-    def report(self) -> dict:
-        """The `calibrate --json` document (keys are a contract)."""
-        doc = {
-            "method": self.method,
-            "robot": self.session.nominal.name,
-            "params": self.params_mode,
-            "parameters": self.robot_rows(),
-            "unidentifiable": self.unidentifiable(),
-            "partly_identified": self.partly_identified_names(),
-            "directions_determined": self.directions_determined(),
-            "reasons": {n: r for n, r in self.dropped()},
-            "unidentifiable_directions": ([{"name": n, "reason": r} for n, r in self.selection.directions]
-                                          if self.selection else []),
-            "iterations": int(self.solution.iterations),
-            "residual_rms": _clean(self.residual_rms),
-            "residual_unit": self.residual_unit,
-            "converged": bool(self.solution.converged),
-            "message": self.solution.message,
-            "rows": int(self.problem.m) if self.problem else None,
-            "threshold": self.selection.threshold if self.selection else None,
-            "nuisance": self.nuisance(),
-            "correlation": self.correlation(),
-            "notes": self.notes,
-            "prior": self.prior.as_dict() if self.prior is not None else None,
-        }
-        doc.update(self.extra)
-        return doc
-
-    def correlation(self) -> dict:
-        """Correlation matrix of every estimated unknown (robot and nuisance), and its strongest pairs."""
-        if self.problem is None or self.solution.correlation.size == 0:
-            return {"names": [], "matrix": [], "strongest": []}
-        names = [self.problem.names[k] for k in np.flatnonzero(self.solution.free)]
-        c = np.nan_to_num(self.solution.correlation, nan=0.0)
-        pairs = [(abs(c[i, j]), names[i], names[j], c[i, j]) for i in range(len(names)) for j in range(i)]
-        pairs.sort(reverse=True)
-        return {"names": names, "matrix": [[_clean(v) for v in row] for row in c],
-                "strongest": [{"a": a, "b": b, "r": _clean(r)} for _, a, b, r in pairs[:5]]}
-
-    def calibration_table(self) -> dict:
-        """The [calibration] table written into the model file."""
-        nominal = self.session.nominal
-        nominal_doc = nominal.to_toml_dict()
-        table = {
-            "method": self.method,
-            "nominal": self.session.nominal_id if self.session.nominal_id in builtin_names() else nominal.name,
-            "date": _today(),
-            "perigon_version": __version__,
-            "params": self.params_mode,
-            "converged": bool(self.solution.converged),
-            "iterations": int(self.solution.iterations),
-            "residual_rms": _clean(self.residual_rms),
-            "residual_unit": self.residual_unit,
-            "identified": self.identified_names(),
-            "partly_identified": self.partly_identified_names(),
-            "unidentifiable": self.unidentifiable(),
-            "std": {r["name"]: r["std"] for r in self.robot_rows() if r["std"] is not None},
-            "std_units": "mm for a and d, degrees for alpha, theta and beta",
-            "reasons": {n: r for n, r in self.dropped()},
-            "nominal_convention": nominal_doc["convention"],
-            "nominal_joints": nominal_doc["joints"],
-        }
-        if self.selection is not None:
-            table["threshold"] = self.selection.threshold
-        if self.prior is not None:
-            table["prior"] = self.prior.as_dict()
-            table["prior_std"] = {r["name"]: r["prior_std"] for r in self.robot_rows()}
-            table["determined_by"] = {r["name"]: r["determined_by"] for r in self.robot_rows()}
-        nuis = self.nuisance()
-        if nuis:
-            table["nuisance"] = nuis
-        table.update(self.extra)
-        return table
+def build_constraints(method: str, session: Session, **options) -> list:
+    """The constraints ``method`` stacks for this session (options as for `calibrate`)."""
+    spec = method_named(method)
+    return spec.build(session, method_options(spec, options))
 
 
-def _clean(v: float) -> float:
-    v = float(v)
-    if not math.isfinite(v):
-        return v
-    r = round(v, 12)
-    return 0.0 if r == 0.0 else r
-
-
-def _today() -> str:
-    epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    if epoch and epoch.isdigit():
-        return _dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc).date().isoformat()
-    return _dt.date.today().isoformat()
-
-
-# ---------------------------------------------------------------------- building methods
-
-
-def build_constraints(method: str, session: Session, *, tracker_frame: str = "estimate",
-                      indexing_free: bool | None = None, laser_free: bool | None = None,
-                      plane_free: bool | None = None, radius_free: bool = False, drift: bool = False,
-                      psd1_free: bool | None = None, table_free: bool | None = None,
-                      tool_mm=(0.0, 0.0, 0.0), tool_free: bool = True):
-    """Constraint list and the constraint families (for explanations).
-
-    ``tool_mm``, ``tool_free``: the tracker reflector's (nominal) offset in the flange frame [mm] and
-    whether it is estimated."""
-    from .constraints.pec import PecAngles
-    from .constraints.radius import RadiusDistances
-    from .constraints.spots import BeamSpots
-    from .constraints.table import TableGeometry
-    from .constraints.tracker import TrackerPositions
-
-    if method in PSD_METHODS and (session.measurements is None or session.rig is None):
-        raise InputError(f"--method {method} needs PSD measurements and a rig")
-    s, rig, nominal = session.measurements, session.rig, session.nominal
-    kinds: set[str] = set()
-    if method in ("pec", "radius"):
-        # spots on the plate plane of each placement (normal = the rig's table axis), fixed as the
-        # paper has no plane unknowns; the laser mounting free: where the beams are tilted and
-        # rolled the data see it, elsewhere the selection leaves it at its rig value
-        spots = BeamSpots(s, rig, nominal, plane_mode="placement", laser_free=True if laser_free is None else laser_free,
-                          plane_free=bool(plane_free))
-        c = (PecAngles(spots, rig, indexing_free=bool(indexing_free)) if method == "pec"
-             else RadiusDistances(spots, rig, radius_free=radius_free))
-        return [c], {"relative", "beam"}
-    if method == "tracker":
-        if session.tracker is None:
-            raise InputError("--method tracker needs tracker points")
-        kinds = {"position", "frame"} if tracker_frame == "estimate" else {"position"}
-        if tool_free:
-            kinds.add("tool")
-        return [TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate",
-                                 tool_mm=tool_mm, tool_free=tool_free, noise=_noise(session))], kinds
-    if method == "combined":
-        spots = BeamSpots(s, rig, nominal, plane_mode="placement",
-                          laser_free=True if laser_free is None else laser_free,
-                          plane_free=True if plane_free is None else plane_free, drift=drift)
-        cons = [TableGeometry(spots, rig, nominal, indexing_free=True if indexing_free is None else indexing_free,
-                              radius_free=radius_free, psd1_free=True if psd1_free is None else psd1_free,
-                              table_free=True if table_free is None else table_free)]
-        kinds = {"relative", "beam"}
-        if session.tracker is not None:
-            cons.append(TrackerPositions(session.tracker, nominal, estimate_frame=tracker_frame == "estimate",
-                                         tool_mm=tool_mm, tool_free=tool_free, noise=_noise(session)))
-            kinds = {"beam", "position", "frame"} if tracker_frame == "estimate" else {"beam", "position"}
-            if tool_free:
-                kinds.add("tool")
-        return cons, kinds
-    raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-
-
-def _noise(session: Session):
-    """The noise the estimator assumes: the rig file's [noise], or its documented defaults."""
-    from .rig import RigNoise
-
-    return session.rig.noise if session.rig is not None else RigNoise()
-
-
-def calibrate(session: Session, method: str, *, params: str = "auto", loss: str = "linear",
+def calibrate(session: Session, method: str, *, params: str = "auto", loss: str | None = None,
               threshold: float = DEFAULT_THRESHOLD, prior: str | None = "default",
               workspace: tuple[np.ndarray, str] | None = None, **options) -> Calibration:
-    """Identify the robot's parameters from a session with one method.
+    """Identify the robot's parameters from a session with one method (module docstring).
 
     ``prior``: "default" (the robot file's [prior] over perigon's defaults), "none" (hard selection:
     parameters the data cannot determine are held at nominal) or "L,A" (sd of every length in mm and
     every angle in deg); see `identify.resolve_prior`. ``workspace``: (joint vectors (N, n) [rad],
     words) over which the accuracy is predicted (default: the session's tracker points, else a volume
-    in front of the robot)."""
+    in front of the robot). ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
+    spec = method_named(method)
+    loss = loss or spec.loss
+    if loss not in LOSSES:
+        raise InputError(f"unknown loss {loss!r}; choose {', '.join(LOSSES)}")
+    opts = method_options(spec, options)
+    if spec.solve is not None:
+        return finish(spec.solve(session, opts), workspace)
     nominal = session.nominal
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if loss not in ("linear", "soft_l1", "huber", "cauchy"):
-        raise InputError(f"unknown loss {loss!r}; choose linear, soft_l1, huber or cauchy")
-    if method == "pec-paper":
-        return _calibrate_pec_paper(session)
-    if method == "distance":
-        from .constraints.distance import calibrate_distance
-
-        return calibrate_distance(session, params=params, loss=loss, threshold=threshold, prior=prior,
-                                  workspace=workspace, **options)
-    constraints, kinds = build_constraints(method, session, **options)
+    constraints = spec.build(session, opts)
     mode, listed = parse_params(params, nominal)
     candidates = listed if listed is not None else default_candidates(nominal)
     problem = Problem(nominal, constraints, candidates)
-    selection = select_parameters(problem, threshold=threshold, forced=listed, kinds=kinds)
+    is_robot = np.array([b == ROBOT for b in problem.block_of])
+    # 1. the nuisance the data determine, fitted with the robot at nominal (an unseen nuisance
+    #    unknown would run away along its null direction, so only those the data see are fitted)
+    seen = select_parameters(problem, threshold=threshold, forced=listed).kept & ~is_robot
+    before = solve(problem, seen, loss=loss, f_scale=F_SCALE)
+    # 2. what the data determine, in words, at that point; the prior
+    selection = select_parameters(problem, before.x, threshold=threshold, forced=listed)
     prior_obj = resolve_prior(prior, nominal)
     free = selection.kept.copy()
     if prior_obj is not None:
         # every candidate is estimated; the prior holds what the data do not see at nominal
-        free |= np.array([b == ROBOT and n in set(candidates) for b, n in zip(problem.block_of, problem.names)])
-    solution = solve(problem, free, loss=loss, f_scale=3.0, prior_sd=prior_vector(problem, prior_obj))
-    model = _calibrated_model(nominal, problem, solution, method)
-    raw = problem.raw_residuals(solution.x)
-    if len(constraints) == 1:
-        unit = constraints[0].unit
-        rms = float(np.sqrt(np.mean(raw[0] ** 2)))
-        if unit == "rad":
-            rms, unit = math.degrees(rms), "deg"
-    else:
-        rms, unit = solution.residual_rms_whitened, "sigma"
+        free |= is_robot & np.array([n in set(candidates) for n in problem.names])
+    # 3. the solve
+    solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj))
+    model = calibrated_model(nominal, problem, solution, method)
+    rms, unit = _residual_rms(problem, solution.x, solution.residual_rms_whitened)
     cal = Calibration(method=method, session=session, model=model, problem=problem, selection=selection,
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=rms,
-                      residual_unit=unit, prior=prior_obj)
-    return _finish(cal, workspace)
+                      residual_unit=unit, prior=prior_obj, loss=loss)
+    # 4. the report
+    if loss != "linear":
+        cal.notes.append(f"{loss} loss: rows beyond {F_SCALE:g} sigma are down-weighted")
+    if spec.report is not None:
+        spec.report(cal, before)
+    return finish(cal, workspace)
 
 
-#: predicted after/before (with the TCP fitted) above which the session is said not to correct the robot
-LITTLE_GAIN = 0.7
-
-
-def _finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) -> Calibration:
-    """Add the predicted accuracy (and, where the session can hardly correct the robot, a note saying
-    so) and write the [calibration] table into the model."""
-    from dataclasses import replace
-
-    if cal.problem is not None and "tracker_tool" in cal.problem.offsets:
-        o = cal.problem.offsets["tracker_tool"]
-        cal.extra["tracker_tool_mm"] = [_clean(v) for v in cal.solution.x[o:o + 3]]
-    if cal.problem is not None:
-        q, where = workspace if workspace is not None else (None, None)
-        pred = cal.predicted(q, where)
-        cal.extra["predicted"] = pred
-        b, a = pred["model_only"]["before_tool_mm"], pred["model_only"]["after_tool_mm"]
-        if b > 0 and a > LITTLE_GAIN * b:
-            cal.notes.append(f"this session can hardly correct the robot: the predicted model error after base and "
-                             f"TCP fit goes only from {b:.3f} to {a:.3f} mm; plan a session that sees more "
-                             "(`perigon plan`) before trusting this model")
-    cal.model = replace(cal.model, calibration=cal.calibration_table())
-    return cal
-
-
-def _calibrated_model(nominal: RobotModel, problem: Problem, solution: Solution, method: str) -> RobotModel:
-    vec = problem.values(solution.x)[ROBOT]
-    return nominal.with_vector(vec, name=f"{nominal.name} calibrated ({method})")
-
-
-def _calibrate_pec_paper(session: Session) -> Calibration:
-    from .constraints.pec_paper import DEFAULT_LAMBDA, iterate
-    from .constraints.spots import BeamSpots
-
-    nominal = session.nominal
-    if nominal.n_joints != 6:
-        raise InputError("--method pec-paper uses eq. (12), defined for 6-joint robots")
-    if session.measurements is None or session.rig is None:
-        raise InputError("--method pec-paper needs PSD measurements and a rig")
-    spots = BeamSpots(session.measurements, session.rig, nominal, plane_mode="set")
-    values = {b.name: b.x0 for b in spots.blocks()}
-    names = nominal.param_names()
-    columns = np.array([names.index(n) for n in PAPER_PARAMS])
-    vec, iters, converged, h_rms, note = iterate(spots, nominal, values, columns)
-    free = np.zeros(len(names), dtype=bool)
-    free[columns] = True
-    sol = Solution(x=vec, free=free, std=np.full(len(names), np.nan), covariance=np.zeros((0, 0)),
-                   correlation=np.zeros((0, 0)), iterations=iters, n_evaluations=iters, converged=converged,
-                   status=1 if converged else 0,
-                   message=("converged (the step fell below 1e-8)" if converged else note),
-                   residual_rms_whitened=math.nan, sigma_hat=math.nan, cost=math.nan)
-    model = nominal.with_vector(vec, name=f"{nominal.name} calibrated (pec-paper)")
-    cal = Calibration(method="pec-paper", session=session, model=model, problem=None, selection=None,
-                      solution=sol, params_mode="paper", candidates=list(PAPER_PARAMS), residual_rms=h_rms,
-                      residual_unit="mm^2",
-                      notes=[f"printed eqs. (10)-(11) solved by eq. (13)-(14) with fixed lambda = {DEFAULT_LAMBDA:g}, "
-                             "unscaled, on the eq. (12) parameters; H vanishes at 60 deg angles, not 90 deg, so this "
-                             "is expected to drive the model wrong (see perigon.constraints.pec_paper)"])
-    return _finish(cal)
-
-
-def nominal_of(model: RobotModel, source: str | Path | None = None) -> RobotModel:
-    """The nominal robot a calibrated model was made from (embedded table, else by name).
-
-    ``source``: the model's file, named in every error (the table or name it holds is wrong)."""
-    from .model import model_from_dict
-
-    where = f"{source} [calibration]" if source is not None else "[calibration]"
-    cal = model.calibration or {}
-    if "nominal_joints" in cal:
-        doc = {"name": str(cal.get("nominal", model.name)), "convention": cal.get("nominal_convention", model.convention),
-               "joints": cal["nominal_joints"]}
-        return model_from_dict(doc, source=f"{where}.nominal_joints")
-    if "nominal" in cal:
-        name = cal["nominal"]
-        if not isinstance(name, str) or not name:
-            raise InputError("[calibration].nominal must be a robot name", path=source)
-        if name in builtin_names():
-            return load_robot(name)
-        spec = Path(name)
-        if source is not None and not spec.is_absolute():
-            spec = Path(source).parent / spec
-        if not spec.exists():
-            raise InputError(f"[calibration].nominal = {name!r} is neither a built-in robot "
-                             f"({', '.join(builtin_names())}) nor a file (give --nominal)", path=source)
-        return load_robot(spec)
-    raise InputError("the model has no [calibration] table naming its nominal robot (give --nominal)",
-                     path=source)
+def _residual_rms(problem: Problem, x: np.ndarray, whitened: float) -> tuple[float, str]:
+    """RMS of the raw residuals in their unit when every constraint has the same one (deg for
+    angles), else of the whitened residuals ("sigma")."""
+    units = {c.unit for c in problem.constraints}
+    if len(units) != 1:
+        return whitened, "sigma"
+    raw = np.concatenate(problem.raw_residuals(x))
+    rms = float(np.sqrt(np.mean(raw ** 2)))
+    unit = units.pop()
+    if unit == "rad":
+        return math.degrees(rms), "deg"
+    return rms, unit

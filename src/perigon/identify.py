@@ -156,30 +156,45 @@ def default_candidates(nominal: RobotModel) -> list[str]:
 
 @dataclass
 class Problem:
-    """Stacked constraints over the robot block and the nuisance blocks they declare."""
+    """Stacked constraints over the robot block and the nuisance blocks they own.
+
+    Blocks are the constraints' own Block objects (one object, one unknown); each gets a display
+    name, its own name unless two distinct blocks share it, then ``kind[i].name`` with i the
+    owning constraint's index among the constraints of its kind (``wire[0].anchor``)."""
 
     nominal: RobotModel
     constraints: list
     candidates: list[str]
-    block_free: dict[str, bool | Sequence[bool]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        blocks = [robot_block(self.nominal, self.candidates)]
-        seen = {ROBOT}
+        self.robot = robot_block(self.nominal, self.candidates)
+        blocks, owner = [self.robot], {}
+        kind_index: dict[int, int] = {}
+        seen_kinds: dict[str, int] = {}
         for c in self.constraints:
+            kind = getattr(c, "kind", type(c).__name__)
+            kind_index[id(c)] = seen_kinds.get(kind, 0)
+            seen_kinds[kind] = kind_index[id(c)] + 1
             for b in c.blocks():
-                if b.name not in seen:
-                    seen.add(b.name)
+                if not any(b is other for other in blocks):
                     blocks.append(b)
-        for name, free in self.block_free.items():
-            for b in blocks:
-                if b.name == name and name != ROBOT:
-                    b.free = np.broadcast_to(np.asarray(free, dtype=bool), (b.size,)).copy()
+                    owner[id(b)] = (kind, kind_index[id(c)])
+        counts: dict[str, int] = {}
+        for b in blocks[1:]:
+            counts[b.name] = counts.get(b.name, 0) + 1
+        self.display = {id(self.robot): ROBOT}
+        for b in blocks[1:]:
+            kind, i = owner[id(b)]
+            self.display[id(b)] = b.name if counts[b.name] == 1 else f"{kind}[{i}].{b.name}"
+        if len(set(self.display.values())) != len(blocks):
+            raise ValueError("two parameter blocks of one constraint kind share a name")
         self.blocks = blocks
-        self.offsets = {}
+        self.offsets: dict[str, int] = {}
+        self._offset: dict[int, int] = {}
         start = 0
         for b in blocks:
-            self.offsets[b.name] = start
+            self.offsets[self.display[id(b)]] = start
+            self._offset[id(b)] = start
             start += b.size
         self.n = start
         self.x0 = np.concatenate([b.x0 for b in blocks])
@@ -187,8 +202,8 @@ class Problem:
         self.free0 = np.concatenate([b.free for b in blocks])
         self.names = [n for b in blocks for n in b.names]
         self.units = [u for b in blocks for u in b.units]
-        self.block_of = [b.name for b in blocks for _ in b.names]
-        self.sigma = np.concatenate([c.sigma() for c in self.constraints])
+        self.block_of = [self.display[id(b)] for b in blocks for _ in b.names]
+        self.sigma = np.concatenate([c.sigma() for c in self.constraints]) if self.constraints else np.zeros(0)
         self.row_slices = []
         r0 = 0
         for c in self.constraints:
@@ -197,8 +212,37 @@ class Problem:
             r0 += m
         self.m = r0
 
+    def name_of(self, block) -> str:
+        """The display name of a Block (``ROBOT`` for the robot)."""
+        return ROBOT if block is ROBOT or block is self.robot else self.display[id(block)]
+
     def values(self, x: np.ndarray) -> dict[str, np.ndarray]:
-        return {b.name: x[self.offsets[b.name]:self.offsets[b.name] + b.size] for b in self.blocks}
+        """Every block's values by display name."""
+        return {self.display[id(b)]: x[self._offset[id(b)]:self._offset[id(b)] + b.size] for b in self.blocks}
+
+    def state_values(self, x: np.ndarray) -> dict:
+        """Every block's values keyed as the constraints look them up: Block objects, and ``ROBOT``."""
+        out = {b: x[self._offset[id(b)]:self._offset[id(b)] + b.size] for b in self.blocks[1:]}
+        out[ROBOT] = x[:self.robot.size]
+        return out
+
+    def nulls(self) -> dict[str, tuple[str, str]]:
+        """Robot parameters that every constraint is blind to: name -> (what it does, why it is not
+        seen), in the words of the first constraint that names it."""
+        if not self.constraints:
+            return {}
+        per = [{nl.parameter: nl for nl in c.nulls(self.nominal)} if hasattr(c, "nulls") else {}
+               for c in self.constraints]
+        common = set(per[0]).intersection(*per[1:])
+        return {name: (per[0][name].what, per[0][name].why) for name in common}
+
+    def scale_words(self) -> str | None:
+        """Why a uniform scale of the robot would go unseen, if a constraint says (``scale_why``)."""
+        for c in self.constraints:
+            words = getattr(c, "scale_why", None)
+            if words:
+                return words
+        return None
 
     def evaluate(self, x: np.ndarray, jacobian: bool = True,
                  whiten: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
@@ -207,7 +251,7 @@ class Problem:
         A constraint whose rows are correlated in small groups (a pose's two in-plane components)
         whitens them itself through its ``whiten`` method; the others are divided by ``sigma()``.
         ``whiten=False``: each constraint's raw rows, in its own unit."""
-        vals = self.values(x)
+        vals = self.state_values(x)
         state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian)
         r = np.empty(self.m)
         jac = np.zeros((self.m, self.n)) if jacobian else None
@@ -216,8 +260,8 @@ class Problem:
             own = whiten and hasattr(c, "whiten")
             r[rows] = c.whiten(rc) if own else rc
             if jacobian:
-                for bname, block_jac in jc.items():
-                    o = self.offsets[bname]
+                for key, block_jac in jc.items():
+                    o = 0 if key is ROBOT or key == ROBOT else self._offset[id(key)]
                     jac[rows, o:o + block_jac.shape[1]] = c.whiten(block_jac) if own else block_jac
         if whiten:
             r /= self.sigma
@@ -260,13 +304,13 @@ def _pivoted(j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshold: float = DEFAULT_THRESHOLD,
-                      forced: Sequence[str] | None = None, kinds: set[str] | None = None) -> Selection:
+                      forced: Sequence[str] | None = None) -> Selection:
     """Choose the identifiable free parameters at ``x`` (default: the nominal start).
 
     ``forced``: robot parameter names the user listed explicitly. They face the same test as any
     candidate: one the data cannot determine is held at its nominal value (never left free to
-    wander along a null direction) and the reason says that it was listed. ``kinds`` describes the
-    constraint families (e.g. {"relative", "beam"}) for the explanations."""
+    wander along a null direction) and the reason says that it was listed. The physical reasons come
+    from the constraints (`Problem.nulls`)."""
     x = problem.x0 if x is None else x
     _, jac = problem.evaluate(x)
     js = jac * problem.typical[None, :]
@@ -306,10 +350,11 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
     kept_rob = [k for k in rob if kept[k]]
     absorbing = np.flatnonzero(kept & ~is_robot)
     causes: dict[str, str] = {}
+    nulls = problem.nulls()
     for k in rob:
         if kept[k]:
             continue
-        cause = _reason(problem, js, resid, k, kept_rob, pivots, threshold, kinds, absorbing)
+        cause = _reason(problem, js, resid, k, kept_rob, pivots, threshold, nulls, absorbing)
         causes[problem.names[k]] = cause
         if problem.names[k] in forced_set:
             reason = ("you listed it, but it is NOT identifiable from these data, so it is held at "
@@ -317,7 +362,7 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
         else:
             reason = f"{cause}; held at nominal"
         dropped.append((problem.names[k], reason))
-    directions = _null_directions(problem, resid, threshold, kinds)
+    directions = _null_directions(problem, resid, threshold)
     sv = np.linalg.svd(js[:, free], compute_uv=False) if free.any() else np.zeros(0)
     return Selection(kept=kept, pivots=pivots, dropped=dropped,
                      directions=directions, threshold=threshold, singular_values=sv, causes=causes)
@@ -330,38 +375,7 @@ def _nuisance_reason(name: str, pivot: float, threshold: float) -> str:
             f"sigma (threshold {threshold:g}); held at its starting value")
 
 
-_STRUCTURAL = {
-    "theta1": "turns the whole arm about the base axis",
-    "d1": "shifts the whole arm along the base axis",
-}
-
-
-def _structural(name: str, n: int, kinds: set[str]) -> tuple[str, str] | None:
-    """The physical reason a parameter is invisible to a kind of measurement, where one is known."""
-    if name in (f"a{n}", f"alpha{n}", f"d{n}", f"theta{n}", f"beta{n}") and "tool" in kinds:
-        return ("changes the flange frame by a constant transform, as a different tool would",
-                "the estimated reflector offset absorbs it (the TCP teach-in does the same for a tool)")
-    if name == f"d{n}" and "beam" in kinds:
-        return ("moves the flange along the laser beam",
-                f"a beam (a line) cannot see it, so any d{n} error stays in every flange position")
-    if name == f"theta{n}" and "beam" in kinds:
-        return "turns the flange about the laser beam", "a beam (a line) cannot see it"
-    if name in (f"theta{n}", f"alpha{n}", f"beta{n}") and "position" in kinds:
-        return "turns the flange about its own origin", "a measured flange position cannot see it"
-    base = _STRUCTURAL.get(name)
-    if base is None:
-        return None
-    if "anchor" in kinds:
-        return base, ("the free anchor (a fixed point at an unknown position) moves with it, so no distance "
-                      "to it changes")
-    if "frame" in kinds:
-        return base, "the estimated tracker frame absorbs it"
-    if "relative" in kinds:
-        return base, "no constraint between measured points can see it"
-    return None
-
-
-def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, kinds, absorbing=()) -> str:
+def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, nulls, absorbing=()) -> str:
     """Words for why robot parameter column k was left out.
 
     ``js``: scaled whitened Jacobian; ``resid``: the same with the kept nuisance columns
@@ -371,11 +385,10 @@ def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, kinds, 
     a beam) is said to be absorbed by the blocks that carry that reproduction."""
     name = problem.names[k]
     nominal = problem.nominal
-    kinds = kinds or set()
     total = float(np.linalg.norm(js[:, k]))
     after_nuisance = float(np.linalg.norm(resid[:, k]))
     unique = pivots[name]
-    known = _structural(name, nominal.n_joints, kinds)
+    known = nulls.get(name)
     if known:
         # the physics says these measurements cannot see it (any numerical signal left at the
         # starting point is a first-order effect of the starting residuals, gone at the solution)
@@ -421,7 +434,7 @@ def _parallel_pair(nominal: RobotModel, name: str) -> str | None:
     return None
 
 
-def _null_directions(problem: Problem, js: np.ndarray, threshold: float = DEFAULT_THRESHOLD, kinds: set[str] | None = None) -> list[tuple[str, str]]:
+def _null_directions(problem: Problem, js: np.ndarray, threshold: float = DEFAULT_THRESHOLD) -> list[tuple[str, str]]:
     """Unidentifiable combinations worth naming: the uniform scale of all lengths.
 
     ``js``: the scaled Jacobian with the kept nuisance columns projected out (what they can mimic
@@ -429,7 +442,7 @@ def _null_directions(problem: Problem, js: np.ndarray, threshold: float = DEFAUL
 
     The scale direction is every robot length (a, d) grown in proportion, sized so that the longest
     grows by one typical length error; it is reported when its whitened signal is below the
-    threshold, like a single parameter would be."""
+    threshold, like a single parameter would be, in the words of the constraint that cannot see it."""
     out = []
     lengths = np.array([RobotModel.is_length(n) and b == ROBOT for n, b in zip(problem.names, problem.block_of)])
     v = np.where(lengths, problem.x0, 0.0)
@@ -437,15 +450,10 @@ def _null_directions(problem: Problem, js: np.ndarray, threshold: float = DEFAUL
         return out
     v = v * (TYPICAL_LENGTH_MM / np.abs(v).max()) / problem.typical     # in scaled variables
     signal = float(np.linalg.norm(js @ v))
-    if signal < threshold and "anchor" in (kinds or set()):
+    if signal < threshold:
+        why = problem.scale_words() or "no measurement here fixes the scale"
         out.append(("uniform scale", "scaling every length (a, d) of the robot by the same factor changes "
-                    f"these measurements by only {signal:.2g} noise sigma: with the length offset free and "
-                    "(nearly) one length measured, the sphere's radius absorbs it; fix the offset if the "
-                    "length is known (--fix length_offset)"))
-    elif signal < threshold:
-        out.append(("uniform scale", "scaling every length (a, d) of the robot by the same factor changes "
-                    f"these measurements by only {signal:.2g} noise sigma: angle-only constraints cannot see "
-                    "it; a known length (the plate radius R) fixes it"))
+                    f"these measurements by only {signal:.2g} noise sigma: {why}"))
     return out
 
 

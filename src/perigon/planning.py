@@ -35,10 +35,9 @@ from typing import Callable
 
 import numpy as np
 
-from .constraints.base import ROBOT, State
-from .constraints.pec import INDEXING
-from .constraints.spots import LASER, PLANE, BeamSpots
-from .constraints.table import PSD1, TABLE, TableGeometry
+from .constraints.base import ROBOT, State, starting_values
+from .constraints.spots import BeamSpots
+from .constraints.table import TableGeometry
 from .identify import Prior, default_candidates, robot_block
 from .measurements import Measurements
 from .model import RobotModel
@@ -52,9 +51,6 @@ LIMIT_MARGIN_RAD = math.radians(5.0)
 #: IK start of the planner's own candidate sets (a plan it writes carries the joints it found as
 #: hints, so that the acquisition takes the same configuration)
 PLANNER_HOME_DEG = (0.0, -60.0, 0.0, 0.0, -70.0, 0.0)
-#: the shared unknowns a set touches besides the robot, and the unknowns of its own placement
-SHARED_NUISANCE = (LASER, PSD1, INDEXING)
-LOCAL_NUISANCE = (PLANE, TABLE)
 
 
 def candidate_placements(rig: Rig, radii_mm=(280.0, 340.0, 400.0), azimuths_deg=(-40.0, -20.0, 0.0, 20.0, 40.0),
@@ -181,24 +177,25 @@ def set_information(nominal: RobotModel, rig: Rig, plan: Plan, q: np.ndarray, *,
     meas = _measurements(plan, q)
     spots = BeamSpots(meas, rig, nominal, plane_mode="placement", laser_free=laser_free, plane_free=True)
     con = TableGeometry(spots, rig, nominal)
-    blocks = {b.name: b for b in con.blocks()}
     rob = robot_block(nominal, nominal.param_names())
-    values = {ROBOT: rob.x0, **{name: b.x0 for name, b in blocks.items()}}
+    values = {ROBOT: rob.x0, **starting_values(con.blocks())}
     _, jac = con.evaluate(State(robot=nominal, values=values, want_jacobian=True))
+    shared_blocks = (spots.laser, con.psd1, con.indexing)     # what every set touches besides the robot
+    local_blocks = (spots.plane, con.table)                   # per placement
     s = plan.n_sets
     rows = 20                                           # 5 stations x 2 poses x 2 components per set
     place = np.array([ps.placement for ps in plan.sets])
     shared = [con.whiten(jac[ROBOT]) * rob.typical]
     names = list(rob.names)
     nuisance_free = []
-    for b in SHARED_NUISANCE:
-        shared.append(con.whiten(jac[b]) * blocks[b].typical)
-        names += blocks[b].names
-        nuisance_free += [bool(f) for f in blocks[b].free]
+    for b in shared_blocks:
+        shared.append(con.whiten(jac[b]) * b.typical)
+        names += b.names
+        nuisance_free += [bool(f) for f in b.free]
     shared_j = np.concatenate(shared, axis=1).reshape(s, rows, -1)
     local = []
-    for b in LOCAL_NUISANCE:
-        j = con.whiten(jac[b]) * blocks[b].typical      # (2M, 3 P): keep each row's own placement
+    for b in local_blocks:
+        j = con.whiten(jac[b]) * b.typical              # (2M, 3 P): keep each row's own placement
         j = j.reshape(s, rows, -1, 3)
         local.append(j[np.arange(s), :, place])         # (S, rows, 3)
     local_j = np.concatenate(local, axis=2)

@@ -1,14 +1,24 @@
-"""The one small interface every measurement model shares (Ceres-style residual blocks).
+"""The one small interface every measurement model shares (Ceres-style residual blocks), and how a
+calibration method built from such models is declared.
 
-A constraint declares the nuisance parameter blocks it needs (besides the robot's kinematic
-parameters, block ``"robot"``), the noise standard deviation of each residual row, and evaluates
-residuals and their analytic Jacobian with respect to every block it touches. The solver stacks
-constraints, whitens rows by their sigma and never knows which model it is solving.
+A **constraint** owns the nuisance parameter blocks it needs (besides the robot's kinematic
+parameters, key ``ROBOT``) as `Block` objects of its own: two instances of one constraint type (two
+draw-wire sensors) have two anchor blocks, and the problem names them apart (``wire[0].anchor``,
+``wire[1].anchor``); two constraints that share one physical unknown (the laser mounting seen by
+several constraints on the same beam spots) hold the same Block object. A constraint gives the
+noise of its rows (``sigma()``, or its own ``whiten`` for rows correlated in small groups),
+evaluates residuals and their analytic Jacobian with respect to every block it touches (keyed by
+the Block objects and ``ROBOT``), and names the robot parameters it cannot see at all, and why
+(``nulls``). The solver stacks constraints and never knows which model it is solving.
+
+A **method** (`Method`) is what `perigon calibrate --method NAME` runs: how to read its data, which
+constraints to build from them, its command-line options and the nuisance blocks ``--fix`` may
+hold. Methods are listed in perigon.registry, one line each.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -18,11 +28,12 @@ from ..transforms import perpendicular_basis, skew  # noqa: F401  (re-exported f
 ROBOT = "robot"
 
 
-@dataclass
+@dataclass(eq=False)
 class Block:
-    """A named parameter block: element names, initial values (mm / rad), default free mask,
-    the unit of each element ("mm", "rad" or "1") and a typical magnitude of its unknown part
-    (used to scale the solver's variables and in the identifiability threshold)."""
+    """A parameter block: its name, element names, initial values (mm / rad), default free mask, the
+    unit of each element ("mm", "rad" or "1") and a typical magnitude of its unknown part (used to
+    scale the solver's variables and in the identifiability threshold). Compared and hashed by
+    identity: each Block object is one unknown, whatever its name."""
 
     name: str
     names: list[str]
@@ -39,24 +50,104 @@ class Block:
 
 @dataclass
 class State:
-    """Current values of every block during a solve, and a cache shared by the constraints of one
-    evaluation (e.g. the beam spots used by pec, radius and point coincidence alike)."""
+    """Current values of every block during a solve (keyed by Block object, the robot's vector by
+    ``ROBOT``), and a cache shared by the constraints of one evaluation (e.g. the beam spots used
+    by several constraints)."""
 
     robot: RobotModel
-    values: dict[str, np.ndarray]
+    values: dict[Any, np.ndarray]
     want_jacobian: bool = True
     cache: dict = field(default_factory=dict)
 
 
+def starting_values(blocks: list[Block]) -> dict[Block, np.ndarray]:
+    """Every block at its starting value."""
+    return {b: b.x0 for b in blocks}
+
+
+@dataclass(frozen=True)
+class Null:
+    """A robot parameter that a constraint cannot see at all, with the physical reason in words:
+    ``what`` the parameter does, ``why`` the measurement is blind to it."""
+
+    parameter: str
+    what: str
+    why: str
+
+
+def relative_nulls(why: str) -> list[Null]:
+    """theta1 and d1: a rigid turn about / shift along the base axis, for any constraint that compares
+    measured points with each other or with unknown fixed points (``why`` says how it is blind)."""
+    return [Null("theta1", "turns the whole arm about the base axis", why),
+            Null("d1", "shifts the whole arm along the base axis", why)]
+
+
+def flange_transform_nulls(n: int, why: str) -> list[Null]:
+    """The last link's parameters, a constant change of the flange frame: for a point whose offset in
+    the flange frame is itself estimated (a reflector, a wire attachment, a probe tip)."""
+    what = "changes the flange frame by a constant transform, as a different tool would"
+    return [Null(f"{k}{n}", what, why) for k in ("a", "alpha", "d", "theta", "beta")]
+
+
+def flange_turn_nulls(n: int) -> list[Null]:
+    """A point at the flange origin cannot see the flange turn about that origin."""
+    what = "turns the flange about its own origin"
+    why = "a measured flange position cannot see it"
+    return [Null(f"{k}{n}", what, why) for k in ("alpha", "theta", "beta")]
+
+
 class Constraint(Protocol):
-    name: str
-    unit: str               # unit of the residual rows ("rad" or "mm")
+    kind: str               # the type, e.g. "wire": instances of one kind get namespaced blocks
+    unit: str               # unit of the raw residual rows ("rad" or "mm")
 
     def blocks(self) -> list[Block]:
-        """Nuisance blocks this constraint needs (the robot block is implicit)."""
+        """Nuisance blocks this constraint uses (the robot block is implicit)."""
 
     def sigma(self) -> np.ndarray:
-        """(m,) noise standard deviation of each residual row, in ``unit``."""
+        """(m,) noise standard deviation of each residual row, in ``unit`` (ones where the
+        constraint whitens its own rows with a ``whiten(rows)`` method)."""
 
-    def evaluate(self, state: State) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Residuals (m,) and, if ``state.want_jacobian``, {block name: (m, block size)}."""
+    def evaluate(self, state: State) -> tuple[np.ndarray, dict[Any, np.ndarray]]:
+        """Residuals (m,) and, if ``state.want_jacobian``, {Block or ROBOT: (m, block size)}."""
+
+    def nulls(self, nominal: RobotModel) -> list[Null]:
+        """Robot parameters this constraint cannot see at all, and why."""
+
+
+# ---------------------------------------------------------------------- methods
+
+
+@dataclass(frozen=True)
+class Option:
+    """A command-line option of a method: ``flag`` (e.g. "--tracker-frame"), the keyword ``dest`` it
+    is passed as, ``kind`` "flag", "float", "text", "choice" or "xyz" (three numbers X,Y,Z), its
+    default and help text (units stated). Methods that declare the same flag share one option."""
+
+    flag: str
+    dest: str
+    kind: str
+    help: str
+    default: Any = None
+    choices: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Method:
+    """A calibration method: ``load(paths, robot, options) -> Session`` reads DATA (``data`` says
+    what it is, for the help), ``build(session, options) -> [constraints]`` makes the problem,
+    ``options`` its own command-line options, ``fixable`` the nuisance block names ``--fix`` may
+    hold (passed to ``build`` as ``options["fixed"]``). ``solve(session, options)`` replaces the
+    whole pipeline when given (an alternative solver, e.g. the paper's printed equations);
+    ``report(calibration, before)`` adds method-specific entries (notes, statistics) to a finished
+    calibration; ``candidates(nominal)`` the robot parameters it estimates by default."""
+
+    name: str
+    help: str
+    data: str
+    load: Callable[..., Any]
+    build: Callable[..., list] | None = None
+    options: tuple[Option, ...] = ()
+    fixable: tuple[str, ...] = ()
+    solve: Callable[..., Any] | None = None
+    report: Callable[..., None] | None = None
+    loss: str = "linear"

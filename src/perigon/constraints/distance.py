@@ -58,7 +58,7 @@ import numpy as np
 from ..errors import InputError
 from ..measurements import DistanceSamples, check_limits, read_distance
 from ..model import RobotModel
-from .base import ROBOT, Block, State
+from .base import ROBOT, Block, Method, Option, State, flange_transform_nulls, flange_turn_nulls, relative_nulls
 
 ANCHOR = "anchor"
 OFFSET = "length_offset"
@@ -70,8 +70,6 @@ LARGE_LENGTH_MM = 2.0
 LARGE_ANGLE_DEG = 0.5
 #: robust losses: rows beyond this many (whitened) sigmas are down-weighted
 F_SCALE = 3.0
-#: constraint families, for the words explaining dropped parameters (see identify._reason)
-KINDS = frozenset({"relative", "position", "anchor"})
 
 
 def rounding_sigma_deg(resolution_deg: float | None) -> float:
@@ -124,7 +122,7 @@ def residual_stats(r: np.ndarray) -> dict[str, float]:
 class DistanceLengths:
     """One length residual per row [mm] (module docstring)."""
 
-    name = "distance"
+    kind = "wire"
     unit = "mm"
 
     def __init__(self, samples: DistanceSamples, nominal: RobotModel, *, anchor0=None, offset0: float | None = None,
@@ -148,15 +146,28 @@ class DistanceLengths:
         gain = np.linalg.norm(np.einsum("mi,mij->mj", u, nominal.joint_jacobian(samples.q)[:, :3]), axis=1)
         self.rounding_sigma_mm = sq * gain                      # (M,) mm along the wire
         self._sigma = np.sqrt(self.sensor_sigma_mm ** 2 + self.rounding_sigma_mm ** 2)
+        self.anchor = Block(ANCHOR, ["anchor_x", "anchor_y", "anchor_z"], self.anchor0.copy(), ["mm"] * 3,
+                            np.full(3, self.anchor_free), np.ones(3), "fixed end of the measured distance (base frame)")
+        self.offset = Block(OFFSET, ["offset"], np.array([self.offset0]), ["mm"], np.array([self.offset_free]),
+                            np.ones(1), "length the sensor does not count: distance = L + offset")
+        self.tool = Block(TOOL, ["tool_x", "tool_y", "tool_z"], np.zeros(3), ["mm"] * 3, np.full(3, self.tool_free),
+                          np.ones(3), "where the wire (or ball) is attached, in the flange frame")
+        if offset_free:
+            self.scale_why = ("with the length offset free and (nearly) one length measured, the sphere's radius "
+                              "absorbs it; fix the offset if the length is known (--fix length_offset)")
 
     def blocks(self) -> list[Block]:
-        anchor = Block(ANCHOR, ["anchor_x", "anchor_y", "anchor_z"], self.anchor0.copy(), ["mm"] * 3,
-                       np.full(3, self.anchor_free), np.ones(3), "fixed end of the measured distance (base frame)")
-        offset = Block(OFFSET, ["offset"], np.array([self.offset0]), ["mm"], np.array([self.offset_free]),
-                       np.ones(1), "length the sensor does not count: distance = L + offset")
-        tool = Block(TOOL, ["tool_x", "tool_y", "tool_z"], np.zeros(3), ["mm"] * 3, np.full(3, self.tool_free),
-                     np.ones(3), "where the wire (or ball) is attached, in the flange frame")
-        return [anchor, offset, tool]
+        return [self.anchor, self.offset, self.tool]
+
+    def nulls(self, nominal) -> list:
+        n = nominal.n_joints
+        out = relative_nulls("the free anchor (a fixed point at an unknown position) moves with it, so no distance "
+                             "to it changes") if self.anchor_free else []
+        if self.tool_free:
+            out += flange_transform_nulls(n, "the estimated attachment point absorbs it")
+        else:
+            out += flange_turn_nulls(n)
+        return out
 
     def sigma(self) -> np.ndarray:
         return self._sigma
@@ -164,11 +175,11 @@ class DistanceLengths:
     def evaluate(self, state: State):
         t = state.robot.fk(self.samples.q)
         rot = t[:, :3, :3]
-        lever = rot @ state.values[TOOL]
+        lever = rot @ state.values[self.tool]
         p = t[:, :3, 3] + lever
-        d = p - state.values[ANCHOR]
+        d = p - state.values[self.anchor]
         dist = np.linalg.norm(d, axis=1)
-        r = dist - (self.samples.length + state.values[OFFSET][0])
+        r = dist - (self.samples.length + state.values[self.offset][0])
         if not state.want_jacobian:
             return r, {}
         u = d / np.maximum(dist, 1e-12)[:, None]
@@ -176,8 +187,8 @@ class DistanceLengths:
         # d(point) = J_p + omega x lever = J_p - [lever]x J_w
         moment = np.cross(lever, u)                       # u . (w x lever) = (lever x u) . w
         d_robot = np.einsum("mi,mik->mk", u, jr[:, :3]) + np.einsum("mi,mik->mk", moment, jr[:, 3:])
-        return r, {ROBOT: d_robot, ANCHOR: -u, OFFSET: -np.ones((r.size, 1)),
-                   TOOL: np.einsum("mi,mij->mj", u, rot)}
+        return r, {ROBOT: d_robot, self.anchor: -u, self.offset: -np.ones((r.size, 1)),
+                   self.tool: np.einsum("mi,mij->mj", u, rot)}
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -188,20 +199,39 @@ def _unit(v: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- the method
 
 
-def load_distance_session(path: str | Path, robot: str):
-    """A Session for ``--method distance``: the nominal robot and the rows of a distance CSV
-    (columns q1..q6 in degrees and L in mm; other columns ignored), joint limits checked."""
-    from ..calibrate import Session
-    from ..model import load_robot
+def read_distance_files(paths, nominal: RobotModel) -> list[DistanceSamples]:
+    """Every distance CSV of a calibration (one sensor, one anchor per file; columns q1..qn in
+    degrees and L in mm, other columns ignored), joint limits checked."""
+    out = []
+    for path in paths:
+        path = Path(path)
+        if path.is_dir():
+            raise InputError("--method distance reads CSV files (columns q1..qn in deg, L in mm), not a folder",
+                             path=str(path))
+        samples = read_distance(path, nominal.n_joints)
+        check_limits(samples.q, nominal, str(path), samples.rows)
+        out.append(samples)
+    return out
 
-    path = Path(path)
-    if path.is_dir():
-        raise InputError("--method distance reads one CSV file (columns q1..q6 in deg, L in mm), not a folder",
-                         path=str(path))
+
+def load_distance_session(paths, robot: str | None, options: dict | None = None):
+    """A Session for ``--method distance``: the nominal robot and the rows of one or more distance
+    CSVs (``datasets["distance"]``, one sensor each; ``distance`` is the first)."""
+    from ..model import builtin_names, load_robot
+    from ..session import Session
+
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if robot is None:
+        raise InputError("--method distance needs --robot")
+    if not paths:
+        raise InputError("--method distance needs at least one CSV file")
     nominal = load_robot(robot)
-    samples = read_distance(path, nominal.n_joints)
-    check_limits(samples.q, nominal, str(path), samples.rows)
-    return Session(nominal=nominal, nominal_id=str(robot), distance=samples, source=str(path))
+    all_samples = read_distance_files(paths, nominal)
+    inputs = list(paths) + ([] if str(robot) in builtin_names() else [Path(robot)])
+    return Session(nominal=nominal, nominal_id=str(robot), distance=all_samples[0], source=", ".join(map(str, paths)),
+                   datasets={"distance": all_samples}, inputs=inputs)
 
 
 def fit_anchor_offset(samples: DistanceSamples, model: RobotModel, *, loss: str = "linear",
@@ -219,102 +249,105 @@ def fit_anchor_offset(samples: DistanceSamples, model: RobotModel, *, loss: str 
     return vals[ANCHOR].copy(), float(vals[OFFSET][0])
 
 
-def calibrate_distance(session, *, params: str = "auto", loss: str = "linear", threshold: float | None = None,
-                       fix: Iterable[str] | str | None = None, sensor_sigma_mm: float = DEFAULT_SENSOR_SIGMA_MM,
-                       free_tool: bool = False, prior: str | None = "default", workspace=None):
-    """Identify the robot from distance rows (``session.distance``); returns a Calibration.
+# ---------------------------------------------------------------------- the method
 
-    Steps: sphere fit (initial anchor and offset); anchor and offset alone with the nominal robot
-    (the "before" figures); parameter selection at that point (QR with column pivoting, nuisance
-    first); the full solve. ``fix``: nuisance blocks held fixed, a subset of {"length_offset",
-    "tool"} (offset 0: L is the whole distance, as for a bar of known length; tool 0: the wire is
-    attached at the flange centre)."""
-    from ..calibrate import Calibration, _finish
-    from ..identify import (DEFAULT_THRESHOLD, Problem, default_candidates, parse_params, prior_vector, resolve_prior,
-                            select_parameters, solve)
+FREE_TOOL = Option("--free-tool", "free_tool", "flag",
+                   "distance: estimate where the wire is attached in the flange frame (tool_x, tool_y, tool_z in "
+                   "mm; default: at the flange centre).", False)
 
-    samples: DistanceSamples | None = session.distance
-    if samples is None:
-        raise InputError("--method distance needs distance rows (a CSV with q1..q6, L)")
-    fixed = _parse_fix(fix)
-    nominal = session.nominal
-    threshold = DEFAULT_THRESHOLD if threshold is None else threshold
-    mode, listed = parse_params(params, nominal)
-    candidates = listed if listed is not None else default_candidates(nominal)
-    if len(samples) < 4 + (OFFSET not in fixed):
-        raise InputError(f"{len(samples)} distance rows cannot determine the anchor and offset", path=samples.source or None)
-    con = DistanceLengths(samples, nominal, offset_free=OFFSET not in fixed, tool_free=free_tool and TOOL not in fixed,
-                          sensor_sigma_mm=sensor_sigma_mm)
-    problem = Problem(nominal, [con], candidates)
-    is_robot = np.array([b == ROBOT for b in problem.block_of])
-    is_tool = np.array([b == TOOL for b in problem.block_of])
-    before = solve(problem, problem.free0 & ~is_robot & ~is_tool, loss=loss, f_scale=F_SCALE)
-    selection = select_parameters(problem, before.x, threshold=threshold, forced=listed, kinds=set(KINDS))
-    prior_obj = resolve_prior(prior, nominal)
-    free = selection.kept.copy()
-    if prior_obj is not None:
-        free |= is_robot & np.array([n in set(candidates) for n in problem.names])
-    solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj))
-    vals = problem.values(solution.x)
-    model = nominal.with_vector(vals[ROBOT], name=f"{nominal.name} calibrated (distance)")
-    r_before = problem.raw_residuals(before.x)[0]
-    r_after = problem.raw_residuals(solution.x)[0]
-    st_b, st_a = residual_stats(r_before), residual_stats(r_after)
-    o_anchor, o_offset = problem.offsets[ANCHOR], problem.offsets[OFFSET]
-    anchor, offset = vals[ANCHOR], float(vals[OFFSET][0])
+
+def build(session, options) -> list:
+    """distance: one length constraint per sensor file, each with its own anchor, offset and attachment."""
+    all_samples = session.data("distance")
+    if not all_samples:
+        raise InputError("--method distance needs distance rows (a CSV with q1..qn, L)")
+    fixed = options["fixed"]
+    cons = []
+    for samples in all_samples:
+        if len(samples) < 4 + (OFFSET not in fixed):
+            raise InputError(f"{len(samples)} distance rows cannot determine the anchor and offset",
+                             path=samples.source or None)
+        cons.append(DistanceLengths(samples, session.nominal, offset_free=OFFSET not in fixed,
+                                    tool_free=bool(options["free_tool"]) and TOOL not in fixed))
+    return cons
+
+
+def report(cal, before) -> None:
+    """The distance method's entries: the (first) sensor's anchor, offset and attachment, residual
+    statistics per sensor (the nominal robot with the nuisance fitted, and calibrated), notes."""
+    problem, solution = cal.problem, cal.solution
+    sd = solution.std
+    wires = []
+    for i, (con, r_b, r_a) in enumerate(zip(problem.constraints, problem.raw_residuals(before.x),
+                                            problem.raw_residuals(solution.x))):
+        st_b, st_a = residual_stats(r_b), residual_stats(r_a)
+        o_anchor, o_offset, o_tool = (problem._offset[id(b)] for b in (con.anchor, con.offset, con.tool))
+        anchor, offset = solution.x[o_anchor:o_anchor + 3], float(solution.x[o_offset])
+        entry = {"source": con.samples.source, "rows": len(con.samples),
+                 "anchor_mm": [_r(v) for v in anchor], "length_offset_mm": _r(offset),
+                 "tool_mm": [_r(v) for v in solution.x[o_tool:o_tool + 3]],
+                 "residual_rms_mm": _r(st_a["rms_mm"]), "residual_median_abs_mm": _r(st_a["median_abs_mm"]),
+                 "residual_max_abs_mm": _r(st_a["max_abs_mm"]),
+                 "nominal_residual_rms_mm": _r(st_b["rms_mm"]),
+                 "nominal_residual_median_abs_mm": _r(st_b["median_abs_mm"]),
+                 "nominal_residual_max_abs_mm": _r(st_b["max_abs_mm"]),
+                 "nominal_anchor_mm": [_r(v) for v in before.x[o_anchor:o_anchor + 3]],
+                 "nominal_length_offset_mm": _r(before.x[o_offset]),
+                 "initial_anchor_mm": [_r(v) for v in con.anchor0], "initial_length_offset_mm": _r(con.offset0),
+                 "sensor_sigma_mm": con.sensor_sigma_mm, "row_sigma_median_mm": _r(float(np.median(con.sigma())))}
+        if np.all(np.isfinite(sd[o_anchor:o_anchor + 3])):
+            entry["anchor_std_mm"] = [_r(v) for v in sd[o_anchor:o_anchor + 3]]
+        if math.isfinite(sd[o_offset]):
+            entry["length_offset_std_mm"] = _r(sd[o_offset])
+        if con.joint_resolution_deg is not None:
+            entry["joint_resolution_deg"] = con.joint_resolution_deg
+        wires.append((con, entry, st_b, st_a))
+    con, first, st_b, st_a = wires[0]
+    stats_table = {k: v for k, v in first.items() if k not in ("anchor_mm", "length_offset_mm", "tool_mm",
+                                                                "anchor_std_mm", "length_offset_std_mm", "source")}
+    stats_table.update({"loss": cal.loss, "f_scale_sigma": F_SCALE,
+                        "note": ("residuals r = |p - anchor| - (L + offset) in mm over the rows used; nominal_* = "
+                                 "the nominal robot with the nuisance (anchor, offset and, with --free-tool, the "
+                                 "attachment) fitted; initial_* = the linear sphere fit")})
+    extra = {"anchor_mm": first["anchor_mm"], "length_offset_mm": first["length_offset_mm"],
+             "tool_mm": first["tool_mm"], "distance": stats_table}
+    for key in ("anchor_std_mm", "length_offset_std_mm"):
+        if key in first:
+            extra[key] = first[key]
+    if len(wires) > 1:
+        extra["sensors"] = [e for _, e, _, _ in wires]
+    cal.extra.update(extra)
+    cal.residual_rms, cal.residual_unit = float(np.sqrt(np.mean(np.concatenate(
+        problem.raw_residuals(solution.x)) ** 2))), "mm"
     res_deg = con.joint_resolution_deg
     sig_med = float(np.median(con.sigma()))
-    stats_table = {
-        "rows": len(samples),
-        "loss": loss,
-        "f_scale_sigma": F_SCALE,
-        "sensor_sigma_mm": con.sensor_sigma_mm,
-        "row_sigma_median_mm": _r(sig_med),
-        "residual_rms_mm": _r(st_a["rms_mm"]), "residual_median_abs_mm": _r(st_a["median_abs_mm"]),
-        "residual_max_abs_mm": _r(st_a["max_abs_mm"]),
-        "nominal_residual_rms_mm": _r(st_b["rms_mm"]), "nominal_residual_median_abs_mm": _r(st_b["median_abs_mm"]),
-        "nominal_residual_max_abs_mm": _r(st_b["max_abs_mm"]),
-        "nominal_anchor_mm": [_r(v) for v in problem.values(before.x)[ANCHOR]],
-        "nominal_length_offset_mm": _r(problem.values(before.x)[OFFSET][0]),
-        "initial_anchor_mm": [_r(v) for v in con.anchor0],
-        "initial_length_offset_mm": _r(con.offset0),
-        "note": ("residuals r = |p - anchor| - (L + offset) in mm over the rows used; nominal_* = the nominal "
-                 "robot with only the anchor and offset fitted; initial_* = the linear sphere fit"),
-    }
-    if res_deg is not None:
-        stats_table["joint_resolution_deg"] = res_deg
-    extra = {"anchor_mm": [_r(v) for v in anchor], "length_offset_mm": _r(offset),
-             "tool_mm": [_r(v) for v in vals[TOOL]], "distance": stats_table}
-    sd = solution.std
-    if np.all(np.isfinite(sd[o_anchor:o_anchor + 3])):
-        extra["anchor_std_mm"] = [_r(v) for v in sd[o_anchor:o_anchor + 3]]
-    if math.isfinite(sd[o_offset]):
-        extra["length_offset_std_mm"] = _r(sd[o_offset])
     notes = [
         (f"noise model: row sigma = sqrt(sensor {con.sensor_sigma_mm:g} mm^2 + joint rounding^2); "
          + (f"the file's joint angles are rounded to {res_deg:g} deg (sigma {rounding_sigma_deg(res_deg):.3g} deg "
             f"per joint), which is {np.median(con.rounding_sigma_mm):.3g} mm along the wire (median over rows)"
             if res_deg else "no rounding step could be read from the file (none assumed)")
          + f"; median row sigma {sig_med:.3g} mm; the fit's residual is {solution.sigma_hat:.3g} times that"),
-        (f"anchor and offset alone (robot nominal): residual RMS {st_b['rms_mm']:.4g} mm, median |r| "
-         f"{st_b['median_abs_mm']:.4g} mm; calibrated: RMS {st_a['rms_mm']:.4g} mm, median |r| "
-         f"{st_a['median_abs_mm']:.4g} mm (over the {len(samples)} rows used)"),
-        (f"initial anchor by a linear least-squares sphere fit to the nominal flange positions: "
-         f"({con.anchor0[0]:.2f}, {con.anchor0[1]:.2f}, {con.anchor0[2]:.2f}) mm, offset {con.offset0:.3f} mm"),
     ]
-    large = _large_corrections(nominal, model, solution, problem)
+    for c, e, sb, sa in wires:
+        label = f"{c.samples.source}: " if len(wires) > 1 else ""
+        notes.append(f"{label}anchor and offset alone (robot nominal): residual RMS {sb['rms_mm']:.4g} mm, median |r| "
+                     f"{sb['median_abs_mm']:.4g} mm; calibrated: RMS {sa['rms_mm']:.4g} mm, median |r| "
+                     f"{sa['median_abs_mm']:.4g} mm (over the {len(c.samples)} rows used)")
+        notes.append(f"{label}initial anchor by a linear least-squares sphere fit to the nominal flange positions: "
+                     f"({c.anchor0[0]:.2f}, {c.anchor0[1]:.2f}, {c.anchor0[2]:.2f}) mm, offset {c.offset0:.3f} mm")
+    large = _large_corrections(cal.session.nominal, cal.model, solution, problem)
     if large:
         notes.append("large correction(s) " + ", ".join(large) + f": beyond what a link's manufacturing error "
                      f"is (> {LARGE_LENGTH_MM:g} mm or {LARGE_ANGLE_DEG:g} deg); such a parameter most likely stands "
                      "for something the model lacks, e.g. the wire attached off the flange centre (a tool offset)")
-    if loss != "linear":
-        notes.append(f"{loss} loss: rows beyond {F_SCALE:g} sigma (about {F_SCALE * sig_med:.2g} mm) are down-weighted")
-    if OFFSET in fixed:
+    if not all(c.offset_free for c in problem.constraints):
         notes.append("length offset held at 0: L is the whole distance from the anchor")
-    cal = Calibration(method="distance", session=session, model=model, problem=problem, selection=selection,
-                      solution=solution, params_mode=params, candidates=candidates, residual_rms=st_a["rms_mm"],
-                      residual_unit="mm", notes=notes, extra=extra, prior=prior_obj)
-    return _finish(cal, workspace)
+    cal.notes.extend(notes)
+
+
+METHOD = Method("distance", "draw-wire sensors / ballbar lengths |p - anchor| = L + offset, one sensor per file",
+                "one or more CSV files with columns q1..qn (deg) and L (mm); needs --robot",
+                load_distance_session, build, options=(FREE_TOOL,), fixable=(OFFSET, TOOL), report=report)
 
 
 def _large_corrections(nominal, model, solution, problem) -> list[str]:
@@ -330,18 +363,6 @@ def _large_corrections(nominal, model, solution, problem) -> list[str]:
         elif not RobotModel.is_length(name) and abs(math.degrees(delta[k])) > LARGE_ANGLE_DEG:
             out.append(f"{name} {math.degrees(delta[k]):+.3f} deg")
     return out
-
-
-def _parse_fix(fix) -> set[str]:
-    if fix is None:
-        return set()
-    names = {s.strip() for s in fix.split(",")} if isinstance(fix, str) else set(fix)
-    names.discard("")
-    unknown = names - {OFFSET, TOOL}
-    if unknown:
-        raise InputError(f"--fix: {', '.join(sorted(unknown))} cannot be fixed for --method distance; "
-                         f"choose from {OFFSET}, {TOOL} (the anchor is always estimated)")
-    return names
 
 
 def _r(v: float) -> float:

@@ -23,8 +23,8 @@ import numpy as np
 
 from ..rig import Rig
 from ..transforms import cross
-from .base import ROBOT, Block, State
-from .spots import LASER, PLANE, BeamSpots
+from .base import ROBOT, Block, Method, State, relative_nulls
+from .spots import BeamSpots
 
 INDEXING = "indexing"
 INTERVALS = ("AB", "BC", "CD", "DA")
@@ -79,8 +79,9 @@ class PecAngles:
     """Four exact angle residuals per set [rad], whitened per set (see `set_whitener`) with the
     station points' noise from the rig's [noise] table."""
 
-    name = "pec"
+    kind = "pec"
     unit = "rad"
+    scale_why = "angle-only constraints cannot see it; a known length (the plate radius R) fixes it"
 
     def __init__(self, spots: BeamSpots, rig: Rig, *, indexing_free: bool = False):
         self.spots, self.rig = spots, rig
@@ -89,11 +90,15 @@ class PecAngles:
         self.nominal_intervals = np.array([phi[1] - phi[0], phi[2] - phi[1], phi[3] - phi[2],
                                            2 * math.pi + phi[0] - phi[3]])
         self.n_sets = spots.index.shape[0]
+        self.indexing = indexing_block(indexing_free)
         _, ga, gb, _ = self._angles(spots.starting_state())
         self.whitener = set_whitener(ga, gb, spots.station_covariance(rig.noise))
 
     def blocks(self) -> list[Block]:
-        return self.spots.blocks() + [indexing_block(self.indexing_free)]
+        return self.spots.blocks() + [self.indexing]
+
+    def nulls(self, nominal) -> list:
+        return self.spots.beam_nulls(nominal) + relative_nulls("no constraint between measured points can see it")
 
     def sigma(self) -> np.ndarray:
         return np.ones(4 * self.n_sets)
@@ -123,7 +128,7 @@ class PecAngles:
         theta, ga, gb, (x, dxr, dxl, dxp, _) = self._angles(state)
         s = x.shape[0]
         k_from, k_to = K_FROM, K_TO
-        eps = indexing_errors(state.values[INDEXING])
+        eps = indexing_errors(state.values[self.indexing])
         r = (theta - self.nominal_intervals[None] - eps[None]).reshape(-1)
         if not state.want_jacobian:
             return r, {}
@@ -133,11 +138,34 @@ class PecAngles:
             d_b = dx[:, k_to] - dx[:, :1]
             return (np.einsum("ski,skic->skc", ga, d_a) + np.einsum("ski,skic->skc", gb, d_b)).reshape(4 * s, -1)
 
-        jac = {ROBOT: chain(dxr), LASER: chain(dxl)}
+        jac = {ROBOT: chain(dxr), self.spots.laser: chain(dxl)}
         d_plane = chain(dxp)
-        jac[PLANE] = self.spots.plane_columns(d_plane, np.repeat(self.spots.set_groups(), 4))
+        jac[self.spots.plane] = self.spots.plane_columns(d_plane, np.repeat(self.spots.set_groups(), 4))
         d_eps = np.zeros((4, 3))
         d_eps[:3] = -np.eye(3)
         d_eps[3] = 1.0
-        jac[INDEXING] = np.tile(d_eps, (s, 1))
+        jac[self.indexing] = np.tile(d_eps, (s, 1))
         return r, jac
+
+
+# ---------------------------------------------------------------------- the method
+
+
+def _load(paths, robot, options):
+    from ..session import load_psd_folder
+
+    return load_psd_folder(paths, robot, options, method="pec")
+
+
+def build(session, options) -> list:
+    """pec: the exact angles on the plate plane of each placement (normal = the rig's table axis),
+    every interval taken as 90 deg (a perfect table, as the paper does); the laser mounting free
+    unless fixed (where beams are tilted and rolled the data see it; elsewhere the selection leaves
+    it at its rig value)."""
+    spots = BeamSpots(session.measurements, session.rig, session.nominal, plane_mode="placement",
+                      laser_free="laser" not in options["fixed"], plane_free=False)
+    return [PecAngles(spots, session.rig, indexing_free=False)]
+
+
+METHOD = Method("pec", "the paper's method, exact angles (eqs. 5-9 read consistently), a perfect table",
+                "a session folder (measurements.csv, rig.toml)", _load, build, fixable=("laser",))

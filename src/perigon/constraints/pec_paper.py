@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from ..model import RobotModel
-from .base import State
+from .base import Method, State
 from .spots import BeamSpots
 
 DEFAULT_LAMBDA = 1e-3
@@ -73,3 +73,49 @@ def iterate(spots: BeamSpots, nominal: RobotModel, values: dict, columns: np.nda
             return vec, it, False, math.nan, note
     _, h = g_and_h(spots, nominal.with_vector(vec), values, columns)
     return vec, max_iter, False, float(np.sqrt(np.mean(h ** 2))), f"no convergence in {max_iter} iterations"
+
+
+# ---------------------------------------------------------------------- the method
+
+
+def _load(paths, robot, options):
+    from ..session import load_psd_folder
+
+    return load_psd_folder(paths, robot, options, method="pec-paper")
+
+
+def solve_printed(session, options):
+    """pec-paper: the printed eqs. (10)-(11) solved by eqs. (13)-(14) with a fixed lambda, unscaled,
+    on the eq. (12) parameters, spots on per-set planes; an alternative to perigon's solver."""
+    from ..calibration import Calibration
+    from ..errors import InputError
+    from ..identify import PAPER_PARAMS, Solution
+
+    nominal = session.nominal
+    if nominal.n_joints != 6:
+        raise InputError("--method pec-paper uses eq. (12), defined for 6-joint robots")
+    if session.measurements is None or session.rig is None:
+        raise InputError("--method pec-paper needs PSD measurements and a rig")
+    spots = BeamSpots(session.measurements, session.rig, nominal, plane_mode="set")
+    values = {b: b.x0 for b in spots.blocks()}
+    names = nominal.param_names()
+    columns = np.array([names.index(n) for n in PAPER_PARAMS])
+    vec, iters, converged, h_rms, note = iterate(spots, nominal, values, columns)
+    free = np.zeros(len(names), dtype=bool)
+    free[columns] = True
+    sol = Solution(x=vec, free=free, std=np.full(len(names), np.nan), covariance=np.zeros((0, 0)),
+                   correlation=np.zeros((0, 0)), iterations=iters, n_evaluations=iters, converged=converged,
+                   status=1 if converged else 0,
+                   message=("converged (the step fell below 1e-8)" if converged else note),
+                   residual_rms_whitened=math.nan, sigma_hat=math.nan, cost=math.nan)
+    model = nominal.with_vector(vec, name=f"{nominal.name} calibrated (pec-paper)")
+    return Calibration(method="pec-paper", session=session, model=model, problem=None, selection=None,
+                       solution=sol, params_mode="paper", candidates=list(PAPER_PARAMS), residual_rms=h_rms,
+                       residual_unit="mm^2",
+                       notes=[f"printed eqs. (10)-(11) solved by eq. (13)-(14) with fixed lambda = {DEFAULT_LAMBDA:g}, "
+                              "unscaled, on the eq. (12) parameters; H vanishes at 60 deg angles, not 90 deg, so this "
+                              "is expected to drive the model wrong (see perigon.constraints.pec_paper)"])
+
+
+METHOD = Method("pec-paper", "the printed eqs. (10)-(14) with fixed-lambda LM, for comparison (it drives the model away)",
+                "a session folder (measurements.csv, rig.toml)", _load, solve=solve_printed)

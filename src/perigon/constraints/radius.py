@@ -8,23 +8,30 @@ from __future__ import annotations
 import numpy as np
 
 from ..rig import Rig
-from .base import ROBOT, Block, State
+from .base import ROBOT, Block, Method, Option, State, relative_nulls
 from .pec import apply_set_whitener, set_whitener
-from .spots import LASER, PLANE, BeamSpots
+from .spots import BeamSpots
 
 RADIUS = "radius"
+
+
+def radius_block(rig: Rig, free: bool) -> Block:
+    """The plate radius R [mm] (fixed by default: the known length that fixes the scale)."""
+    return Block(RADIUS, ["radius"], np.array([rig.radius_mm]), ["mm"], np.array([free]), np.array([0.01]),
+                 "plate radius R (fixes the scale)")
 
 
 class RadiusDistances:
     """Four distance residuals per set [mm], whitened per set (they share O; see pec.set_whitener)
     with the station points' noise from the rig's [noise] table."""
 
-    name = "radius"
+    kind = "radius"
     unit = "mm"
 
     def __init__(self, spots: BeamSpots, rig: Rig, *, radius_free: bool = False):
         self.spots, self.rig = spots, rig
         self.radius_free = radius_free
+        self.radius = radius_block(rig, radius_free)
         self.n_sets = spots.index.shape[0]
         x = spots.station_points(spots.starting_state())[0]
         d = x[:, 1:] - x[:, :1]
@@ -35,9 +42,10 @@ class RadiusDistances:
         return apply_set_whitener(self.whitener, rows)
 
     def blocks(self) -> list[Block]:
-        radius = Block(RADIUS, ["radius"], np.array([self.rig.radius_mm]), ["mm"], np.array([self.radius_free]),
-                       np.array([0.01]), "plate radius R (fixes the scale)")
-        return self.spots.blocks() + [radius]
+        return self.spots.blocks() + [self.radius]
+
+    def nulls(self, nominal) -> list:
+        return self.spots.beam_nulls(nominal) + relative_nulls("no constraint between measured points can see it")
 
     def sigma(self) -> np.ndarray:
         return np.ones(4 * self.n_sets)
@@ -47,7 +55,7 @@ class RadiusDistances:
         s = x.shape[0]
         d = x[:, 1:] - x[:, :1]
         dist = np.linalg.norm(d, axis=2)
-        r = (dist - state.values[RADIUS][0]).reshape(-1)
+        r = (dist - state.values[self.radius][0]).reshape(-1)
         if not state.want_jacobian:
             return r, {}
         unit = d / dist[..., None]
@@ -55,8 +63,32 @@ class RadiusDistances:
         def chain(dx):
             return np.einsum("ski,skic->skc", unit, dx[:, 1:] - dx[:, :1]).reshape(4 * s, -1)
 
-        jac = {ROBOT: chain(dxr), LASER: chain(dxl),
-               PLANE: self.spots.plane_columns(chain(dxp), np.repeat(self.spots.set_groups(), 4)),
-               RADIUS: -np.ones((4 * s, 1))}
+        jac = {ROBOT: chain(dxr), self.spots.laser: chain(dxl),
+               self.spots.plane: self.spots.plane_columns(chain(dxp), np.repeat(self.spots.set_groups(), 4)),
+               self.radius: -np.ones((4 * s, 1))}
         return r, jac
 
+
+
+# ---------------------------------------------------------------------- the method
+
+FREE_RADIUS = Option("--free-radius", "free_radius", "flag",
+                     "Estimate the plate radius R too (loses the scale: nothing else fixes it).", False)
+
+
+def _load(paths, robot, options):
+    from ..session import load_psd_folder
+
+    return load_psd_folder(paths, robot, options, method="radius")
+
+
+def build(session, options) -> list:
+    """radius: |X_k - X_O| = R on the plate plane of each placement; the laser mounting free unless fixed."""
+    spots = BeamSpots(session.measurements, session.rig, session.nominal, plane_mode="placement",
+                      laser_free="laser" not in options["fixed"], plane_free=False)
+    return [RadiusDistances(spots, session.rig, radius_free=bool(options["free_radius"]))]
+
+
+METHOD = Method("radius", "the geometric radius constraint (the paper's comparison method, IV-C)",
+                "a session folder (measurements.csv, rig.toml)", _load, build, options=(FREE_RADIUS,),
+                fixable=("laser",))

@@ -26,7 +26,7 @@ import numpy as np
 from ..measurements import Measurements
 from ..model import RobotModel
 from ..rig import STATIONS, Rig, beam_lines, laser_direction_local
-from .base import Block, State, perpendicular_basis, skew
+from .base import Block, Null, State, perpendicular_basis, skew
 
 LASER = "laser"
 PLANE = "psd_plane"
@@ -71,9 +71,14 @@ class BeamSpots:
         self.ea_group, self.eb_group = ea, eb
         self.time_h = np.nan_to_num(meas.time_s, nan=0.0) / 3600.0
         self.m = m
+        self.laser, self.plane = self._make_blocks()
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
+        """The laser-mounting and PSD-plane blocks, the same objects for every constraint on these spots."""
+        return [self.laser, self.plane]
+
+    def _make_blocks(self) -> tuple[Block, Block]:
         ox, oy = self.rig.laser_offset_mm
         tx, ty = self.rig.laser_tilt
         names = ["laser_ox", "laser_oy", "laser_tx", "laser_ty"]
@@ -98,7 +103,7 @@ class BeamSpots:
         plane = Block(PLANE, pnames, np.zeros(3 * self.n_groups), punits,
                       np.full(3 * self.n_groups, self.plane_free), np.tile([1e-3, 1e-3, 1.0], self.n_groups),
                       f"PSD plane per {label}: two tilts of the normal and an offset along it")
-        return [laser, plane]
+        return laser, plane
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, state: State):
@@ -108,7 +113,7 @@ class BeamSpots:
             return state.cache[key]
         jac = state.want_jacobian
         robot = state.robot
-        lv = state.values[LASER]
+        lv = state.values[self.laser]
         ox, oy, tx, ty = lv[:4]
         if self.drift:
             tx_i = tx + lv[4] * self.time_h
@@ -123,7 +128,7 @@ class BeamSpots:
         l_d = np.stack((sy * cx, -sx, cy * cx), axis=1)                  # (M, 3)
         b = p + r @ l_o
         u = np.einsum("mij,mj->mi", r, l_d)
-        pv = state.values[PLANE].reshape(-1, 3)[self.group]              # (M, 3): tilt a, tilt b, offset
+        pv = state.values[self.plane].reshape(-1, 3)[self.group]              # (M, 3): tilt a, tilt b, offset
         n0, ea, eb = self.n0_group[self.group], self.ea_group[self.group], self.eb_group[self.group]
         n_raw = n0 + pv[:, :1] * ea + pv[:, 1:2] * eb
         n_norm = np.linalg.norm(n_raw, axis=1, keepdims=True)
@@ -167,8 +172,7 @@ class BeamSpots:
         """(M, 3, n) derivative of each model spot [mm] with respect to the pose's joint angles [rad],
         at the laser's and planes' starting values: how a joint-angle error (the robot's
         repeatability) moves the spot in the PSD plane."""
-        values = {b.name: b.x0 for b in self.blocks()}
-        state = State(robot=robot, values=values, want_jacobian=False)
+        state = State(robot=robot, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
         c, _, _, _, n = self.evaluate(state)
         frames = robot.fk(self.q)
         r, p = frames[:, :3, :3], frames[:, :3, 3]
@@ -197,9 +201,17 @@ class BeamSpots:
         idx = self.index
         return 0.25 * (c3[idx[:, :, 0]] + c3[idx[:, :, 1]])
 
+    def beam_nulls(self, nominal: RobotModel) -> list[Null]:
+        """What no constraint on beam spots can see: a move of the flange along the beam, a turn
+        about it (the last joint's d and theta, the beam lying along the flange z axis)."""
+        n = nominal.n_joints
+        return [Null(f"d{n}", "moves the flange along the laser beam",
+                     f"a beam (a line) cannot see it, so any d{n} error stays in every flange position"),
+                Null(f"theta{n}", "turns the flange about the laser beam", "a beam (a line) cannot see it")]
+
     def starting_state(self) -> State:
         """The nominal robot with every block at its starting value (for fixed noise weights)."""
-        return State(robot=self.nominal, values={b.name: b.x0 for b in self.blocks()}, want_jacobian=True)
+        return State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=True)
 
     def plane_columns(self, d_rows: np.ndarray, row_group: np.ndarray) -> np.ndarray:
         """(R, 3) derivatives w.r.t. each row's own plane -> (R, 3 * n_groups) block Jacobian."""

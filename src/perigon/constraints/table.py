@@ -29,10 +29,11 @@ import numpy as np
 
 from ..rig import Rig
 from ..transforms import cross
-from .base import ROBOT, Block, State
-from .pec import INDEXING, indexing_block
-from .radius import RADIUS
-from .spots import LASER, PLANE, BeamSpots
+from .base import ROBOT, Block, Method, Option, State, relative_nulls
+from .pec import indexing_block
+from .radius import FREE_RADIUS, radius_block
+from .spots import BeamSpots
+from .tracker import TOOL_OPTION, TRACKER_FILE, TRACKER_FRAME, tracker_constraint
 
 TABLE = "table"
 PSD1 = "psd1"
@@ -43,7 +44,7 @@ _CUMULATIVE = np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 1, 0], [1, 1, 1]], 
 class TableGeometry:
     """Two whitened in-plane residuals per recorded pose [mm before whitening]."""
 
-    name = "table"
+    kind = "table"
     unit = "mm"
 
     def __init__(self, spots: BeamSpots, rig: Rig, nominal, *, indexing_free: bool = True, radius_free: bool = False,
@@ -67,9 +68,20 @@ class TableGeometry:
         chol = np.linalg.cholesky(cov)
         self.whitener = np.linalg.inv(chol)                                                   # (M, 2, 2)
         self.m = 2 * spots.m
+        self.table, self.psd1 = self._make_blocks()
+        self.radius = radius_block(rig, radius_free)
+        self.indexing = indexing_block(indexing_free)
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
+        return self.spots.blocks() + [self.table, self.psd1, self.radius, self.indexing]
+
+    def nulls(self, nominal) -> list:
+        return self.spots.beam_nulls(nominal) + relative_nulls(
+            "the table's placement is an unknown too, so a rigid motion of the whole arm is the same as another "
+            "placement of the table; no constraint between measured points can see it")
+
+    def _make_blocks(self) -> tuple[Block, Block]:
         names, units = [], []
         for p in range(self.n_places):
             names += [f"table{p + 1}_shift_a", f"table{p + 1}_shift_b", f"table{p + 1}_zero"]
@@ -80,9 +92,7 @@ class TableGeometry:
                       "to it) and the zero angle of the station pattern")
         psd1 = Block(PSD1, ["psd1_offset_a", "psd1_offset_b"], np.zeros(2), ["mm", "mm"],
                      np.full(2, self.psd1_free), np.full(2, 0.05), "PSD1's offset from the table axis (plate frame)")
-        radius = Block(RADIUS, ["radius"], np.array([self.rig.radius_mm]), ["mm"], np.array([self.radius_free]),
-                       np.array([0.01]), "plate radius R (fixes the scale)")
-        return self.spots.blocks() + [table, psd1, radius, indexing_block(self.indexing_free)]
+        return table, psd1
 
     def sigma(self) -> np.ndarray:
         return np.ones(self.m)
@@ -105,11 +115,11 @@ class TableGeometry:
     def evaluate(self, state: State):
         c, d_r, d_l, d_p, n = self.spots.evaluate(state)
         spots = self.spots
-        tv = state.values[TABLE].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
-        d1 = state.values[PSD1]
-        radius = state.values[RADIUS][0]
-        eps = state.values[INDEXING]
-        pv = state.values[PLANE].reshape(-1, 3)[spots.group]
+        tv = state.values[self.table].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
+        d1 = state.values[self.psd1]
+        radius = state.values[self.radius][0]
+        eps = state.values[self.indexing]
+        pv = state.values[spots.plane].reshape(-1, 3)[spots.group]
         h = pv[:, 2]
         a1, a2, w, wn = self._frame(n)
         gamma = tv[:, 2]
@@ -130,7 +140,7 @@ class TableGeometry:
         def rows(d3: np.ndarray) -> np.ndarray:                        # (M, 3, k) -> (2M, k)
             return np.einsum("mai,mik->mak", proj, d3).reshape(2 * spots.m, -1)
 
-        jac = {ROBOT: rows(d_r), LASER: rows(d_l)}
+        jac = {ROBOT: rows(d_r), spots.laser: rows(d_l)}
         # plane: the spot moves (d_p) and so do the station points (through n and h)
         dx_p = np.zeros((spots.m, 3, 3))
         dx_p[:, :, 2] = n
@@ -144,7 +154,7 @@ class TableGeometry:
             da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
             da2 = cross(dn, a1) + cross(n, da1)
             dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
-        jac[PLANE] = spots.plane_columns(rows(d_p - dx_p), np.repeat(spots.group, 2))
+        jac[spots.plane] = spots.plane_columns(rows(d_p - dx_p), np.repeat(spots.group, 2))
         # table block: shifts and the zero angle, per placement
         dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
         dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
@@ -153,16 +163,49 @@ class TableGeometry:
         table = np.zeros((2 * spots.m, 3 * self.n_places))
         cols = 3 * np.repeat(self.place, 2)[:, None] + np.arange(3)[None, :]
         np.put_along_axis(table, cols, jt, axis=1)
-        jac[TABLE] = table
+        jac[self.table] = table
         # PSD1 offset (station O only)
         o = self.is_o[:, None].astype(float)
         dx_d = np.stack((o * (cg[:, None] * a1 + sg[:, None] * a2), o * (-sg[:, None] * a1 + cg[:, None] * a2)), axis=2)
-        jac[PSD1] = -rows(dx_d)
+        jac[self.psd1] = -rows(dx_d)
         # radius (stations A..D)
         ring = (~self.is_o)[:, None].astype(float)
-        jac[RADIUS] = -rows((ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None])
+        jac[self.radius] = -rows((ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None])
         # indexing errors: through psi
         dpsi = (ring * (-radius * sp[:, None] * a1 + radius * cp[:, None] * a2))        # (M, 3)
-        jac[INDEXING] = -rows(dpsi[:, :, None] * _CUMULATIVE[self.station][:, None, :])
+        jac[self.indexing] = -rows(dpsi[:, :, None] * _CUMULATIVE[self.station][:, None, :])
         return r, jac
 
+
+
+# ---------------------------------------------------------------------- the method: combined
+
+DRIFT = Option("--drift", "drift", "flag", "Estimate a laser pointing drift linear in time_s (deg/h).", False)
+
+
+def _load(paths, robot, options):
+    from ..session import load_psd_folder
+
+    return load_psd_folder(paths, robot, options, method="combined")
+
+
+def build(session, options) -> list:
+    """combined: the table geometry of every recorded spot (+ the tracker rows when tracker points are
+    given), the table's indexing errors, placements, PSD planes, PSD1's offset and the laser mounting
+    estimated unless fixed."""
+    fixed = options["fixed"]
+    spots = BeamSpots(session.measurements, session.rig, session.nominal, plane_mode="placement",
+                      laser_free="laser" not in fixed, plane_free="psd_plane" not in fixed,
+                      drift=bool(options["drift"]))
+    cons = [TableGeometry(spots, session.rig, session.nominal, indexing_free="indexing" not in fixed,
+                          radius_free=bool(options["free_radius"]), psd1_free="psd1" not in fixed)]
+    if session.tracker is not None:
+        cons.append(tracker_constraint(session, options))
+    return cons
+
+
+METHOD = Method("combined", "the full-rig estimator: every spot on its PSD centre, the table's geometry, indexing "
+                "(closure) and placements, PSD1, the laser mounting; + tracker points if given",
+                "a session folder (measurements.csv, rig.toml)", _load, build,
+                options=(FREE_RADIUS, DRIFT, TRACKER_FILE, TRACKER_FRAME, TOOL_OPTION),
+                fixable=("indexing", "laser", "psd_plane", "psd1", "tool"))

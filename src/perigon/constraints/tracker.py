@@ -16,7 +16,7 @@ import numpy as np
 from ..measurements import TrackerPoints
 from ..model import RobotModel
 from ..transforms import rx, rx_derivative, ry, ry_derivative, rz, rz_derivative, skew
-from .base import ROBOT, Block, State
+from .base import ROBOT, Block, Method, Option, State, flange_transform_nulls, flange_turn_nulls, relative_nulls
 
 FRAME = "tracker_frame"
 TOOL = "tracker_tool"
@@ -41,7 +41,7 @@ class TrackerPositions:
     unknowns [mm], estimated unless ``tool_free`` is False): a tracker never measures the flange
     itself, and the reflector's offset is the same kind of unknown as the TCP."""
 
-    name = "tracker"
+    kind = "tracker"
     unit = "mm"
 
     def __init__(self, points: TrackerPoints, nominal: RobotModel, *, estimate_frame: bool = True,
@@ -66,14 +66,28 @@ class TrackerPositions:
         cov = noise.joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", jp, jp) + noise.tracker_sigma_mm ** 2 * np.eye(3)
         self.whitener = np.linalg.inv(np.linalg.cholesky(cov))
         self.m = 3 * len(points)
+        self.frame_block, self.tool = self._make_blocks()
 
     def blocks(self) -> list[Block]:
-        return [Block(FRAME, ["frame_rx", "frame_ry", "frame_rz", "frame_tx", "frame_ty", "frame_tz"],
+        return [self.frame_block, self.tool]
+
+    def nulls(self, nominal) -> list:
+        n = nominal.n_joints
+        out = relative_nulls("the estimated tracker frame absorbs it") if self.estimate_frame else []
+        if self.tool_free:
+            out += flange_transform_nulls(n, "the estimated reflector offset absorbs it (the TCP teach-in does the "
+                                             "same for a tool)")
+        elif not np.any(self.tool0):
+            out += flange_turn_nulls(n)
+        return out
+
+    def _make_blocks(self) -> tuple[Block, Block]:
+        return (Block(FRAME, ["frame_rx", "frame_ry", "frame_rz", "frame_tx", "frame_ty", "frame_tz"],
                       np.zeros(6), ["rad"] * 3 + ["mm"] * 3, np.full(6, self.estimate_frame),
                       np.array([1e-3, 1e-3, 1e-3, 1.0, 1.0, 1.0]), "tracker-to-base transform"),
                 Block(TOOL, ["tool_x", "tool_y", "tool_z"], self.tool0.copy(), ["mm"] * 3,
                       np.full(3, self.tool_free), np.full(3, 1.0),
-                      "the tracker's reflector: its offset in the flange frame")]
+                      "the tracker's reflector: its offset in the flange frame"))
 
     def sigma(self) -> np.ndarray:
         return np.ones(self.m)
@@ -87,8 +101,8 @@ class TrackerPositions:
         return rx(values[0]) @ ry(values[1]) @ rz(values[2]) @ self.r0, self.t0 + values[3:]
 
     def evaluate(self, state: State):
-        v = state.values[FRAME]
-        tool = state.values[TOOL]
+        v = state.values[self.frame_block]
+        tool = state.values[self.tool]
         rot, trans = self.frame(v)
         world = self.points.xyz @ rot.T + trans
         robot = state.robot
@@ -108,4 +122,45 @@ class TrackerPositions:
         for k, dr in enumerate(d_rots):
             d_frame[:, :, k] = self.points.xyz @ dr.T
         d_frame[:, :, 3:] = np.eye(3)[None]
-        return r, {ROBOT: d_robot, FRAME: d_frame.reshape(-1, 6), TOOL: (-rf).reshape(-1, 3)}
+        return r, {ROBOT: d_robot, self.frame_block: d_frame.reshape(-1, 6), self.tool: (-rf).reshape(-1, 3)}
+
+
+# ---------------------------------------------------------------------- the method
+
+TRACKER_FILE = Option("--tracker", "tracker", "text",
+                      "Tracker points CSV (q1..qn deg, x, y, z mm) for --method tracker (default "
+                      "DATA/tracker-calibration.csv) or to add to --method combined.")
+TRACKER_FRAME = Option("--tracker-frame", "tracker_frame", "choice",
+                       "Estimate the tracker-to-base transform (6 unknowns) or take tracker frame = base frame.",
+                       "estimate", ("estimate", "known"))
+TOOL_OPTION = Option("--tool", "tool", "xyz",
+                     "The tracker reflector's offset X,Y,Z in the flange frame, mm: the start of its estimate, or "
+                     "its value with --fix tool [default 0,0,0].", (0.0, 0.0, 0.0))
+
+
+def tracker_constraint(session, options) -> "TrackerPositions":
+    """The tracker rows of a session with the method's options (frame, reflector offset)."""
+    return TrackerPositions(session.tracker, session.nominal,
+                            estimate_frame=options.get("tracker_frame", "estimate") == "estimate",
+                            tool_mm=options.get("tool") or (0.0, 0.0, 0.0), tool_free="tool" not in options["fixed"],
+                            noise=session.noise)
+
+
+def _load(paths, robot, options):
+    from ..session import load_tracker_folder
+
+    return load_tracker_folder(paths, robot, options, method="tracker")
+
+
+def build(session, options) -> list:
+    """tracker: the reflector positions, tracker frame and reflector offset estimated unless told."""
+    if session.tracker is None:
+        from ..errors import InputError
+
+        raise InputError("--method tracker needs tracker points")
+    return [tracker_constraint(session, options)]
+
+
+METHOD = Method("tracker", "laser-tracker positions of a reflector on the flange (frame and reflector estimated)",
+                "a folder holding tracker-calibration.csv (or --tracker FILE)", _load, build,
+                options=(TRACKER_FILE, TRACKER_FRAME, TOOL_OPTION), fixable=("tool",))

@@ -1,0 +1,414 @@
+"""A calibration's result: the calibrated model, what the data determined, and the report of it.
+
+`Calibration` holds the nominal robot's session, the stacked problem, the parameter selection (its
+words: why a parameter cannot be determined), the solution (with the posterior covariance and the
+prior), and derives every report from them: the parameter rows, the nuisance estimates, the
+predicted accuracy, the `calibrate --json` document and the model file's ``[calibration]`` table.
+`finish` completes a calibration (predicted accuracy, notes, the table written into the model);
+`nominal_of` recovers the nominal robot a calibrated model was made from.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .constraints.base import ROBOT
+from .errors import InputError
+from .identify import Prior, Problem, Selection, Solution, default_candidates, determined_by
+from .model import RobotModel, builtin_names, load_robot
+from .session import Session
+
+
+@dataclass
+class Calibration:
+    method: str
+    session: Session
+    model: RobotModel
+    problem: Problem | None
+    selection: Selection | None
+    solution: Solution
+    params_mode: str
+    candidates: list[str]
+    residual_rms: float
+    residual_unit: str
+    notes: list[str] = field(default_factory=list)
+    #: method-specific entries added to the [calibration] table and the --json report (e.g. the
+    #: distance method's anchor_mm, length_offset_mm and its [calibration.distance] statistics)
+    extra: dict = field(default_factory=dict)
+    #: the prior on the robot parameters (None: hard selection, ``--prior none``)
+    prior: Prior | None = None
+    #: the loss on the whitened residuals ("linear", or a robust one)
+    loss: str = "linear"
+
+    # -------------------------------------------------------------- reporting
+    def robot_rows(self) -> list[dict]:
+        """One row per candidate parameter: name, unit, nominal, identified, delta, std (posterior),
+        prior_std (mm / deg), determined_by ("data", "data and prior", "prior") and status."""
+        nominal = self.session.nominal
+        names = nominal.param_names()
+        vec0, vec = nominal.vector(), self.model.vector()
+        std = self.robot_std()
+        prior = self.prior.sd(nominal) if self.prior is not None else None
+        unident = set(self.unidentifiable())
+        rows = []
+        for name in self.candidates:
+            k = names.index(name)
+            length = RobotModel.is_length(name)
+            conv = (lambda v: v) if length else math.degrees
+            s = std.get(name)
+            row = {"name": name, "unit": "mm" if length else "deg", "nominal": _clean(conv(vec0[k])),
+                   "identified": _clean(conv(vec[k])), "delta": _clean(conv(vec[k] - vec0[k])),
+                   "std": None if s is None or not math.isfinite(s) else _clean(conv(s)),
+                   "status": "unidentifiable" if name in unident else "identified"}
+            if prior is not None:
+                row["prior_std"] = _clean(conv(prior[k]))
+                row["determined_by"] = self.determination().get(name, "prior")
+                if row["determined_by"] == "data and prior":
+                    row["status"] = "partly identified"
+            else:
+                row["determined_by"] = "prior" if name in unident else "data"
+            rows.append(row)
+        return rows
+
+    def determination(self) -> dict[str, str]:
+        """Per free robot parameter: "data", "data and prior" or "prior" (posterior vs prior sd)."""
+        if self.problem is None or self.solution.prior_sd is None:
+            return {}
+        out = {}
+        for k in np.flatnonzero(self.solution.free):
+            if self.problem.block_of[k] == ROBOT:
+                out[self.problem.names[k]] = determined_by(float(self.solution.std[k]),
+                                                           float(self.solution.prior_sd[k]))
+        return out
+
+    def free_names(self) -> list[str]:
+        """Robot parameters the solver moved (with a prior: every candidate)."""
+        if self.problem is None:
+            return [n for n in self.candidates]
+        return [self.problem.names[k] for k in np.flatnonzero(self.solution.free)
+                if self.problem.block_of[k] == ROBOT]
+
+    def identified_names(self) -> list[str]:
+        """Robot parameters the data determine (with a prior: posterior sd at most half the prior's;
+        the "partly identified" ones, between half and 0.9 times, are in `partly_identified_names`)."""
+        if self.prior is not None and self.problem is not None:
+            det = self.determination()
+            return [n for n in self.free_names() if det.get(n) == "data"]
+        unident = set(self.unidentifiable())
+        return [n for n in self.free_names() if n not in unident]
+
+    def partly_identified_names(self) -> list[str]:
+        """Robot parameters that data and prior determine together (0.5 < posterior/prior sd < 0.9)."""
+        det = self.determination()
+        return [n for n in self.free_names() if det.get(n) == "data and prior"]
+
+    def directions_determined(self) -> int | None:
+        """How many independent combinations of the robot parameters the data determine better than
+        the prior does (singular values above 1 of the whitened data Jacobian with columns scaled by
+        the prior sd, nuisance unknowns marginalised); None without a prior."""
+        if self.prior is None or self.problem is None or self.solution.covariance.size == 0:
+            return None
+        free = np.flatnonzero(self.solution.free)
+        rob = np.array([self.problem.block_of[k] == ROBOT for k in free])
+        sd = self.solution.prior_sd[free]
+        cov = self.solution.covariance
+        # posterior precision minus prior precision over the robot columns = the data's information
+        post_prec = np.linalg.pinv(cov[np.ix_(rob, rob)], hermitian=True)
+        d = sd[rob]
+        data = post_prec - np.diag(1.0 / d ** 2)
+        ev = np.linalg.eigvalsh(d[:, None] * data * d[None, :])
+        return int(np.sum(ev > 1.0))
+
+    def robot_std(self) -> dict[str, float]:
+        if self.problem is None:
+            return {}
+        return {self.problem.names[k]: float(self.solution.std[k]) for k in np.flatnonzero(self.solution.free)
+                if self.problem.block_of[k] == ROBOT}
+
+    def dropped(self) -> list[tuple[str, str]]:
+        """(name, reason in words) of every unknown that the data do not determine."""
+        if self.selection is None:
+            free = set(self.candidates)
+            return [(n, "not in the paper's eq. (12) parameter set") for n in
+                    default_candidates(self.session.nominal) if n not in free]
+        if self.prior is None:
+            return self.selection.dropped
+        causes = self.selection.causes
+        robot_names = set(self.session.nominal.param_names())
+        det = self.determination()
+        std = self.robot_std()
+        names = self.session.nominal.param_names()
+        prior = dict(zip(names, self.prior.sd(self.session.nominal)))
+        delta = dict(zip(names, self.model.vector() - self.session.nominal.vector()))
+        out = []
+        for name in self.candidates:
+            if det.get(name) != "prior":
+                continue
+            length = RobotModel.is_length(name)
+            conv = (lambda v: v) if length else math.degrees
+            unit = "mm" if length else "deg"
+            why = causes.get(name) or (f"the data barely constrain it (posterior sd {conv(std[name]):.3g} {unit} "
+                                       f"against the prior's {conv(prior[name]):.3g} {unit})")
+            if abs(delta[name]) <= 0.05 * prior[name]:
+                then = "it stays at its nominal value (the prior's)"
+            else:
+                then = (f"on its own it keeps the prior's uncertainty, yet it moved by {conv(delta[name]):+.3g} {unit} "
+                        "as part of combinations of parameters that the data do determine")
+            out.append((name, f"{why}; {then}"))
+        out += [(n, w) for n, w in self.selection.dropped if n not in robot_names]
+        return out
+
+    def unidentifiable(self) -> list[str]:
+        robot_names = set(self.session.nominal.param_names())
+        if self.prior is not None and self.problem is not None:
+            det = self.determination()
+            return [n for n in self.candidates if det.get(n, "prior") == "prior"]
+        free = set(self.free_names())
+        return [n for n, _ in self.dropped() if n in robot_names and n not in free]
+
+    def robot_covariances(self) -> tuple[np.ndarray, np.ndarray]:
+        """(prior, posterior) covariance (5n, 5n) of the robot parameter error, vector order, mm and rad.
+
+        The prior is the calibration's (perigon's defaults where it used none) on the candidates;
+        the posterior is the solution's covariance on the parameters it estimated and the prior on
+        those it held at nominal (their error is still there, just not estimated)."""
+        nominal = self.session.nominal
+        names = nominal.param_names()
+        sd = (self.prior or Prior()).sd(nominal)
+        cand = np.array([n in set(self.candidates) for n in names])
+        prior = np.diag(np.where(cand, sd, 0.0) ** 2)
+        post = prior.copy()
+        if self.problem is None or self.solution.covariance.size == 0:
+            return prior, post
+        o = self.problem.offsets[ROBOT]
+        free = np.flatnonzero(self.solution.free)
+        pos = {k: i for i, k in enumerate(free)}
+        est = [k - o for k in free if self.problem.block_of[k] == ROBOT]
+        rows = [pos[k + o] for k in est]
+        est = np.array(est, dtype=int)
+        post[np.ix_(est, np.arange(len(names)))] = 0.0
+        post[np.ix_(np.arange(len(names)), est)] = 0.0
+        post[np.ix_(est, est)] = self.solution.covariance[np.ix_(rows, rows)]
+        return prior, post
+
+    def predicted(self, q: np.ndarray | None = None, where: str | None = None) -> dict:
+        """Predicted RMS position error [mm] before and after calibration, from the covariances alone
+        (no truth, no validation data), over the configurations q (default: the tracker points of the
+        session, else `predict.default_workspace`): the `calibrate --json` "predicted".
+
+        Each figure is what a laser-tracker validation at those configurations would report as RMS:
+        the model's error (prior covariance before, posterior after) with the robot's repeatability
+        and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
+        alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
+        frame and TCP fitted; after_absolute_mm: neither."""
+        from .predict import default_workspace, noise_floor_mm, predict
+
+        nominal = self.session.nominal
+        if q is None and self.session.tracker is not None:
+            q, where = self.session.tracker.q, where or "the session's tracker points"
+        if q is None:
+            q, where = default_workspace(nominal), where or ("200 configurations spread over the robot's working "
+                                                            "volume in front of its base")
+        prior, post = self.robot_covariances()
+        floor = noise_floor_mm(nominal, q, self.session.noise)
+        out = {}
+        for label, extra in (("", floor), ("model_only", 0.0)):
+            before = predict(nominal, prior, q, extra)
+            after = predict(self.model, post, q, extra)
+            doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
+                   "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),
+                   "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm)}
+            if label:
+                out[label] = doc
+            else:
+                out.update(doc)
+        out.update({"noise_floor_mm": _clean(floor), "workspace": where, "points": int(q.shape[0]),
+                    "prior": (self.prior or Prior()).describe()})
+        return out
+
+    def nuisance(self) -> dict[str, dict]:
+        """Estimated nuisance values (file units) per block, for the report and the model file."""
+        if self.problem is None:
+            return {}
+        out = {}
+        vals = self.problem.values(self.solution.x)
+        for b in self.problem.blocks[1:]:
+            label = self.problem.name_of(b)
+            o = self.problem.offsets[label]
+            if not np.any(self.solution.free[o:o + b.size]):
+                continue
+            entry = {}
+            for i, (n, u) in enumerate(zip(b.names, b.units)):
+                v, s = vals[label][i], self.solution.std[o + i]
+                if u == "rad":
+                    entry[f"{n}_deg"] = _clean(math.degrees(v))
+                    if math.isfinite(s):
+                        entry[f"{n}_std_deg"] = _clean(math.degrees(s))
+                elif u == "rad/h":
+                    entry[f"{n}_deg_per_h"] = _clean(math.degrees(v))
+                else:
+                    entry[f"{n}_{u}"] = _clean(v)
+                    if math.isfinite(s):
+                        entry[f"{n}_std_{u}"] = _clean(s)
+            if b.name == "indexing":
+                eps = np.concatenate((vals[label], [-vals[label].sum()]))
+                entry["eps_DA_deg"] = _clean(math.degrees(eps[3]))
+            out[label] = entry
+        return out
+
+    def report(self) -> dict:
+        """The `calibrate --json` document (keys are a contract)."""
+        doc = {
+            "method": self.method,
+            "robot": self.session.nominal.name,
+            "params": self.params_mode,
+            "parameters": self.robot_rows(),
+            "unidentifiable": self.unidentifiable(),
+            "partly_identified": self.partly_identified_names(),
+            "directions_determined": self.directions_determined(),
+            "reasons": {n: r for n, r in self.dropped()},
+            "unidentifiable_directions": ([{"name": n, "reason": r} for n, r in self.selection.directions]
+                                          if self.selection else []),
+            "iterations": int(self.solution.iterations),
+            "residual_rms": _clean(self.residual_rms),
+            "residual_unit": self.residual_unit,
+            "converged": bool(self.solution.converged),
+            "message": self.solution.message,
+            "rows": int(self.problem.m) if self.problem else None,
+            "threshold": self.selection.threshold if self.selection else None,
+            "nuisance": self.nuisance(),
+            "correlation": self.correlation(),
+            "notes": self.notes,
+            "prior": self.prior.as_dict() if self.prior is not None else None,
+        }
+        doc.update(self.extra)
+        return doc
+
+    def correlation(self) -> dict:
+        """Correlation matrix of every estimated unknown (robot and nuisance), and its strongest pairs."""
+        if self.problem is None or self.solution.correlation.size == 0:
+            return {"names": [], "matrix": [], "strongest": []}
+        names = [self.problem.names[k] for k in np.flatnonzero(self.solution.free)]
+        c = np.nan_to_num(self.solution.correlation, nan=0.0)
+        pairs = [(abs(c[i, j]), names[i], names[j], c[i, j]) for i in range(len(names)) for j in range(i)]
+        pairs.sort(reverse=True)
+        return {"names": names, "matrix": [[_clean(v) for v in row] for row in c],
+                "strongest": [{"a": a, "b": b, "r": _clean(r)} for _, a, b, r in pairs[:5]]}
+
+    def calibration_table(self) -> dict:
+        """The [calibration] table written into the model file."""
+        nominal = self.session.nominal
+        nominal_doc = nominal.to_toml_dict()
+        table = {
+            "method": self.method,
+            "nominal": self.session.nominal_id if self.session.nominal_id in builtin_names() else nominal.name,
+            "date": _today(),
+            "perigon_version": __version__,
+            "params": self.params_mode,
+            "converged": bool(self.solution.converged),
+            "iterations": int(self.solution.iterations),
+            "residual_rms": _clean(self.residual_rms),
+            "residual_unit": self.residual_unit,
+            "identified": self.identified_names(),
+            "partly_identified": self.partly_identified_names(),
+            "unidentifiable": self.unidentifiable(),
+            "std": {r["name"]: r["std"] for r in self.robot_rows() if r["std"] is not None},
+            "std_units": "mm for a and d, degrees for alpha, theta and beta",
+            "reasons": {n: r for n, r in self.dropped()},
+            "nominal_convention": nominal_doc["convention"],
+            "nominal_joints": nominal_doc["joints"],
+        }
+        if self.selection is not None:
+            table["threshold"] = self.selection.threshold
+        if self.prior is not None:
+            table["prior"] = self.prior.as_dict()
+            table["prior_std"] = {r["name"]: r["prior_std"] for r in self.robot_rows()}
+            table["determined_by"] = {r["name"]: r["determined_by"] for r in self.robot_rows()}
+        nuis = self.nuisance()
+        if nuis:
+            table["nuisance"] = nuis
+        table.update(self.extra)
+        return table
+
+
+def _clean(v: float) -> float:
+    v = float(v)
+    if not math.isfinite(v):
+        return v
+    r = round(v, 12)
+    return 0.0 if r == 0.0 else r
+
+
+def _today() -> str:
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    if epoch and epoch.isdigit():
+        return _dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc).date().isoformat()
+    return _dt.date.today().isoformat()
+
+
+# ---------------------------------------------------------------------- building methods
+
+
+#: predicted after/before (with the TCP fitted) above which the session is said not to correct the robot
+LITTLE_GAIN = 0.7
+
+
+def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) -> Calibration:
+    """Add the predicted accuracy (and, where the session can hardly correct the robot, a note saying
+    so) and write the [calibration] table into the model."""
+    from dataclasses import replace
+
+    if cal.problem is not None and "tracker_tool" in cal.problem.offsets:
+        o = cal.problem.offsets["tracker_tool"]
+        cal.extra["tracker_tool_mm"] = [_clean(v) for v in cal.solution.x[o:o + 3]]
+    if cal.problem is not None:
+        q, where = workspace if workspace is not None else (None, None)
+        pred = cal.predicted(q, where)
+        cal.extra["predicted"] = pred
+        b, a = pred["model_only"]["before_tool_mm"], pred["model_only"]["after_tool_mm"]
+        if b > 0 and a > LITTLE_GAIN * b:
+            cal.notes.append(f"this session can hardly correct the robot: the predicted model error after base and "
+                             f"TCP fit goes only from {b:.3f} to {a:.3f} mm; plan a session that sees more "
+                             "(`perigon plan`) before trusting this model")
+    cal.model = replace(cal.model, calibration=cal.calibration_table())
+    return cal
+
+
+def calibrated_model(nominal: RobotModel, problem: Problem, solution: Solution, method: str) -> RobotModel:
+    vec = problem.values(solution.x)[ROBOT]
+    return nominal.with_vector(vec, name=f"{nominal.name} calibrated ({method})")
+
+
+def nominal_of(model: RobotModel, source: str | Path | None = None) -> RobotModel:
+    """The nominal robot a calibrated model was made from (embedded table, else by name).
+
+    ``source``: the model's file, named in every error (the table or name it holds is wrong)."""
+    from .model import model_from_dict
+
+    where = f"{source} [calibration]" if source is not None else "[calibration]"
+    cal = model.calibration or {}
+    if "nominal_joints" in cal:
+        doc = {"name": str(cal.get("nominal", model.name)), "convention": cal.get("nominal_convention", model.convention),
+               "joints": cal["nominal_joints"]}
+        return model_from_dict(doc, source=f"{where}.nominal_joints")
+    if "nominal" in cal:
+        name = cal["nominal"]
+        if not isinstance(name, str) or not name:
+            raise InputError("[calibration].nominal must be a robot name", path=source)
+        if name in builtin_names():
+            return load_robot(name)
+        spec = Path(name)
+        if source is not None and not spec.is_absolute():
+            spec = Path(source).parent / spec
+        if not spec.exists():
+            raise InputError(f"[calibration].nominal = {name!r} is neither a built-in robot "
+                             f"({', '.join(builtin_names())}) nor a file (give --nominal)", path=source)
+        return load_robot(spec)
+    raise InputError("the model has no [calibration] table naming its nominal robot (give --nominal)",
+                     path=source)
