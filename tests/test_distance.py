@@ -271,3 +271,39 @@ def test_cli_distance_input_errors_exit_2(tmp_path, capsys):
     assert "bad.csv" in err and "row 3" in err and "'q6'" in err
     assert main(["calibrate", str(tmp_path), "--method", "distance", "--robot", "abb-irb120",
                  "--out", str(tmp_path / "m.toml")]) == 2
+
+
+def test_two_wire_sensors_with_different_anchors_in_one_calibration(tmp_path, capsys):
+    """Issue 14's worked example: two draw-wire sensors, one file each, anchors 600 mm apart. Each
+    gets its own anchor and offset (block names wire[0].anchor, wire[1].anchor: they used to share
+    one 'anchor' block and leave a 503 mm residual), and together they see more of the arm."""
+    nominal, true = _true_robot()
+    anchors = [ANCHOR_TRUE, np.array([-150.0, -500.0, 350.0])]
+    offsets = [OFFSET_TRUE, -3.0]
+    files = []
+    for i, (a, o) in enumerate(zip(anchors, offsets)):
+        q = _poses(300, 20 + i)
+        p = true.fk(q)[:, :3, 3]
+        length = np.linalg.norm(p - a, axis=1) - o + 0.01 * np.random.default_rng(30 + i).standard_normal(len(p))
+        rows = [",".join([f"{v:.4f}" for v in np.degrees(qi)] + [f"{li:.4f}"]) for qi, li in zip(q, length)]
+        files.append(_write(tmp_path / f"wire{i}.csv", "q1,q2,q3,q4,q5,q6,L", rows))
+    out = tmp_path / "m.toml"
+    assert main(["calibrate", *map(str, files), "--method", "distance", "--robot", "abb-irb120", "--out", str(out),
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["converged"] and doc["residual_unit"] == "mm" and doc["residual_rms"] < 0.05
+    assert {"wire[0].anchor", "wire[1].anchor", "wire[0].length_offset", "wire[1].length_offset"} <= set(doc["nuisance"])
+    sensors = doc["sensors"]
+    assert [s["rows"] for s in sensors] == [300, 300]
+    for s, a, o in zip(sensors, anchors, offsets):
+        assert np.allclose(s["anchor_mm"], a, atol=1.0) and s["length_offset_mm"] == pytest.approx(o, abs=1.0)
+        assert s["residual_rms_mm"] < 0.05 < s["nominal_residual_rms_mm"]
+    # the first sensor's figures keep their single-sensor keys
+    assert doc["anchor_mm"] == sensors[0]["anchor_mm"]
+    # the nominal model held out at new poses of both wires vs the calibrated one
+    model = load_robot(out)
+    q = _poses(100, 40)
+    for a, o in zip(anchors, offsets):
+        held = DistanceSamples(q=q, length=np.linalg.norm(true.fk(q)[:, :3, 3] - a, axis=1) - o)
+        assert (residual_stats(length_residuals(model, held, *fit_anchor_offset(held, model)))["rms_mm"]
+                < 0.2 * residual_stats(length_residuals(nominal, held, *fit_anchor_offset(held, nominal)))["rms_mm"])

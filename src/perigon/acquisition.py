@@ -261,7 +261,7 @@ def acquire_folder(rig_path: str, plan_path: str, devices_path: str, out: str, *
     from .devices import load_devices_config, open_devices
     from .devices.log import SessionLog, logged_devices
     from .fileio import claim_output
-    from .sim.acquire import ServoSettings
+    from .controller import ServoSettings
 
     # ---- 1. everything checked, nothing written
     rig, nominal, plan, saved_rig = _load_inputs(rig_path, plan_path)

@@ -20,7 +20,7 @@ import numpy as np
 from . import __version__
 from .constraints.base import ROBOT
 from .errors import InputError
-from .identify import Prior, Problem, Selection, Solution, default_candidates, determined_by
+from .identify import Prior, Problem, Selection, Solution, default_candidates, determined_by, directions_determined
 from .model import RobotModel, builtin_names, load_robot
 from .session import Session
 
@@ -122,8 +122,7 @@ class Calibration:
         post_prec = np.linalg.pinv(cov[np.ix_(rob, rob)], hermitian=True)
         d = sd[rob]
         data = post_prec - np.diag(1.0 / d ** 2)
-        ev = np.linalg.eigvalsh(d[:, None] * data * d[None, :])
-        return int(np.sum(ev > 1.0))
+        return directions_determined(d[:, None] * data * d[None, :])
 
     def robot_std(self) -> dict[str, float]:
         if self.problem is None:

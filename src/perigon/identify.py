@@ -98,7 +98,7 @@ def resolve_prior(spec: str | None, nominal: RobotModel) -> Prior | None:
         if file_prior:
             return Prior(file_prior.get("length_mm", DEFAULT_PRIOR_LENGTH_MM),
                          file_prior.get("angle_deg", DEFAULT_PRIOR_ANGLE_DEG), per,
-                         f"the robot file's [prior] over perigon's defaults")
+                         "the robot file's [prior] over perigon's defaults")
         return Prior()
     if spec == "none":
         return None
@@ -290,17 +290,44 @@ class Selection:
     causes: dict[str, str] = field(default_factory=dict)
 
 
-def _pivoted(j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pivot order and |R_kk| of a QR with column pivoting."""
+def identifiable(design: np.ndarray, threshold: float = DEFAULT_THRESHOLD,
+                 scale_ref: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """perigon's one meaning of *identifiable*, used by the parameter selection, the planner and the
+    reports: QR with column pivoting of a whitened design matrix whose columns are scaled by a
+    typical error (and from which whatever the other free unknowns can mimic has been projected
+    out). The pivot |R_kk| is the signal, in noise sigmas, that a typical error of column k produces
+    beyond what the columns chosen before it can; a column is identifiable when it is at least
+    ``threshold`` (and not round-off: 1e-9 of ``scale_ref``, the largest column norm by default).
+
+    Returns (pivot order, pivot of each position in that order, identifiable mask in column order)."""
     from scipy.linalg import qr
 
-    if j.shape[1] == 0:
-        return np.zeros(0, dtype=int), np.zeros(0)
-    _, r, perm = qr(j, mode="economic", pivoting=True)
+    n = design.shape[1]
+    if n == 0:
+        return np.zeros(0, dtype=int), np.zeros(0), np.zeros(0, dtype=bool)
+    _, r, perm = qr(design, mode="economic", pivoting=True)
     diag = np.abs(np.diag(r))
-    if diag.size < j.shape[1]:
-        diag = np.concatenate((diag, np.zeros(j.shape[1] - diag.size)))
-    return perm, diag
+    if diag.size < n:
+        diag = np.concatenate((diag, np.zeros(n - diag.size)))
+    ref = float(np.linalg.norm(design, axis=0).max()) if scale_ref is None else scale_ref
+    kept = np.zeros(n, dtype=bool)
+    kept[perm] = (diag >= threshold) & (diag > 1e-9 * ref)
+    return perm, diag, kept
+
+
+def identifiable_from_information(information: np.ndarray, threshold: float = DEFAULT_THRESHOLD):
+    """`identifiable` for a problem given by its information matrix J^T J (scaled, whitened): the
+    pivots of the QR of J are those of its Cholesky factor's."""
+    p = information.shape[0]
+    ref = max(float(np.max(np.diag(information))), 1e-300)
+    root = np.linalg.cholesky(information + 1e-12 * ref * np.eye(p)).T
+    return identifiable(root, threshold, scale_ref=float(np.sqrt(ref)))
+
+
+def directions_determined(information: np.ndarray, threshold: float = DEFAULT_THRESHOLD) -> int:
+    """How many independent combinations the data determine: singular values of the scaled,
+    whitened design matrix (square roots of the information's eigenvalues) of at least ``threshold``."""
+    return int(np.sum(np.sqrt(np.clip(np.linalg.eigvalsh(information), 0.0, None)) >= threshold))
 
 
 def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshold: float = DEFAULT_THRESHOLD,
@@ -323,11 +350,11 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
     scale_ref = col_norm[free].max() if free.any() else 1.0
     # 1. nuisance blocks first
     nuis = np.flatnonzero(free & ~is_robot)
-    perm, diag = _pivoted(js[:, nuis])
+    perm, diag, ok = identifiable(js[:, nuis], threshold, scale_ref)
     for p, d in zip(perm, diag):
         k = nuis[p]
         pivots[problem.names[k]] = float(d)
-        if d >= threshold and d > 1e-9 * scale_ref:
+        if ok[p]:
             kept[k] = True
         else:
             dropped.append((problem.names[k], _nuisance_reason(problem.names[k], d, threshold)))
@@ -340,12 +367,12 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
         resid = js
     rob = np.flatnonzero(free & is_robot)
     forced_set = set(forced or [])
-    perm, diag = _pivoted(resid[:, rob])
+    perm, diag, ok = identifiable(resid[:, rob], threshold, scale_ref)
     for p, d in zip(perm, diag):
         k = rob[p]
         name = problem.names[k]
         pivots[name] = float(d)
-        if d >= threshold and d > 1e-9 * scale_ref:
+        if ok[p]:
             kept[k] = True
     kept_rob = [k for k in rob if kept[k]]
     absorbing = np.flatnonzero(kept & ~is_robot)

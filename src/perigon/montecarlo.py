@@ -232,9 +232,9 @@ def summary_csv(summ: list[dict]) -> str:
 
 def figure(rows: list[dict], methods: tuple[str, ...]) -> bytes:
     """Distribution of the mean validation error per method after the base and TCP fit (box plot, log axis)."""
-    from .report.figures import COLORS, _plt, _png
+    from .report.figures import COLORS, png, pyplot
 
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 3.8))
     data = [[r["after_tool_mean_mm"] for r in rows if r["method"] == m] for m in methods]
     before = [r["before_tool_mean_mm"] for r in rows if r["method"] == methods[0]]
@@ -249,4 +249,4 @@ def figure(rows: list[dict], methods: tuple[str, ...]) -> bytes:
     n = len(before)
     ax.set_title(f"Validation error over {n} Monte Carlo trials (box 25-75 %, whiskers 5-95 %)", fontsize=10)
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)

@@ -38,12 +38,12 @@ import numpy as np
 from .constraints.base import ROBOT, State, starting_values
 from .constraints.spots import BeamSpots
 from .constraints.table import TableGeometry
-from .identify import Prior, default_candidates, robot_block
+from .identify import Prior, default_candidates, directions_determined, identifiable_from_information, robot_block
 from .measurements import Measurements
 from .model import RobotModel
 from .plan import Plan, PlanSet, Target, paper_plan
 from .rig import STATIONS, Placement, Rig
-from .sim.acquire import nominal_targets, wrist_flipped
+from .controller import commanded_joints, joint_hints, move_along_beam, nominal_targets, pose_one_starts, wrist_flipped
 
 INDICES = ("O1", "O5", "I")
 DEFAULT_INDEX = "I"
@@ -115,8 +115,6 @@ def nominal_joints(nominal: RobotModel, rig: Rig, plan: Plan, seed: int = 0, str
     reachable with a 5 deg joint-limit margin, away from singularities (smallest/largest singular
     value of the scaled joint Jacobian >= 0.005), and pose 2 is a small joint move (< 30 deg per
     joint) from pose 1."""
-    from .sim.acquire import commanded_joints, joint_hints, move_along_beam, pose_one_starts
-
     n = nominal.n_joints
     targets, moves, _, _, _ = nominal_targets(nominal, rig, plan)
     s = plan.n_sets
@@ -281,19 +279,13 @@ class Objective:
 
 
 def visible_robot_columns(nominal: RobotModel, info: SetInformation, total: np.ndarray) -> np.ndarray:
-    """Candidate robot parameters that a rich pool of beam measurements can see at all."""
-    from scipy.linalg import qr
-
+    """Candidate robot parameters that a rich pool of beam measurements identifies at all
+    (`identify.identifiable_from_information`, nuisance unknowns marginalised)."""
     cand = set(default_candidates(nominal))
     names = nominal.param_names()
     cols = np.array([k for k, n in enumerate(names) if n in cand])
-    marg = marginal_robot_information(total, info, cols)
-    diag_ref = np.max(np.diag(marg))
-    r = np.linalg.cholesky(marg + 1e-12 * diag_ref * np.eye(len(cols))).T
-    _, rr, perm = qr(r, pivoting=True)
-    d = np.abs(np.diag(rr))
-    keep = [cols[perm[i]] for i in range(len(cols)) if d[i] > 1e-4 * d[0]]
-    return np.array(sorted(keep))
+    _, _, kept = identifiable_from_information(marginal_robot_information(total, info, cols))
+    return np.array(sorted(cols[kept]))
 
 
 def workspace_weight(nominal: RobotModel, names: list[str], frame: str = "registered_tool") -> np.ndarray:
@@ -329,8 +321,8 @@ def make_objective(kind: str, nominal: RobotModel, info: SetInformation, total: 
 
 
 def seen_directions(marginal: np.ndarray, threshold: float = 1.0) -> int:
-    """Directions of the robot parameters that the data determine (singular value > threshold)."""
-    return int(np.sum(np.sqrt(np.clip(np.linalg.eigvalsh(marginal), 0.0, None)) > threshold))
+    """Directions of the robot parameters that the data determine (`identify.directions_determined`)."""
+    return directions_determined(marginal, threshold)
 
 
 def _greedy(info: SetInformation, objective: Objective, n_sets: int, max_placements: int, n_placements: int,

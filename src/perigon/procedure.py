@@ -2,8 +2,8 @@
 
 The same code drives the direct simulated backend, a replayed session log and real hardware
 (:mod:`perigon.devices`). It is the sequential form of the batch simulation in
-:mod:`perigon.sim.acquire` and shares its building blocks (`nominal_targets`, the IK seed, the servo
-law, `ServoSettings`). For each set and station, in plan order (O, A, B, C, D by default):
+:mod:`perigon.sim.acquire`; both take the commanded joints, the servo law and the words of their
+failures from :mod:`perigon.controller`. For each set and station, in plan order (O, A, B, C, D by default):
 
 1. turn the table to the station angle (O is read at 0 deg) and wait until it has settled;
 2. pose 1: joint move to the planned pose (nominal IK of the target, all targets solved before the
@@ -39,8 +39,7 @@ from .measurements import Measurements
 from .model import RobotModel
 from .plan import Plan
 from .rig import STATIONS, Rig
-from .sim.acquire import (ServoSettings, _home, _ik_or_fail, commanded_joints, joint_hints, nominal_targets,
-                          wrist_flipped)
+from .controller import ServoSettings, outside_aperture, planned_joints, servo_failed, servo_step
 
 MIN_SUM_V = 0.05        # below this sum signal there is no spot on the detector
 TABLE_TOLERANCE_DEG = 0.01
@@ -124,20 +123,8 @@ def run_procedure(devices: RigDevices, nominal: RobotModel, rig: Rig, plan: Plan
                          "pose-1 row first (perigon.acquisition.acquire_folder does)")
     if start == len(order):
         return 0
-    targets, moves, _, _, _ = nominal_targets(nominal, rig, plan)
-    n_t = targets.shape[0]
-    labels = [f"set {s.set_id}, station {s.station}" for s in order[::2]]
-    first = _ik_or_fail(nominal, targets[:1], _home(nominal), labels, "the first pose", seed)
-    # the same commanded joints as the batch simulation: joint hints, then the wrist configuration
-    hints, has_hint = joint_hints(plan, nominal.n_joints)
-    flipped = wrist_flipped(plan) & ~has_hint
-    q0 = np.where(has_hint[:, None], hints, np.broadcast_to(first, (n_t, nominal.n_joints)))
-    q_plan, ok, err = commanded_joints(nominal, targets, q0, flipped, seed=seed)
-    if not ok.all():
-        i = int(np.flatnonzero(~ok)[0])
-        what = "the commanded pose" + (" with the flipped wrist" if flipped[i] else "")
-        raise AcquisitionError(f"{labels[i]}: {what} is unreachable for {nominal.name} within its joint limits "
-                               f"(IK residual {err[i]:.3g} mm)")
+    planned, _ = planned_joints(nominal, rig, plan, seed=seed)     # the same joints as the batch simulation
+    q_plan, moves = planned.q, planned.moves
     placement = order[start].placement
     recorded = 0
     for step in order[start:]:
@@ -193,7 +180,7 @@ def _acquire_step(devices, nominal, rig, step: Step, q_plan, moves, servo, settl
 
 def _centre(devices: RigDevices, nominal: RobotModel, rig: Rig, step: Step, servo: ServoSettings,
             min_sum_v: float):
-    """The centring servo of `perigon.sim.acquire._servo`, one PSD and one robot."""
+    """The centring servo (perigon.controller.servo_step), one PSD and one robot."""
     psd, robot = devices.psd_for(step.station), devices.robot
     e_u, e_v, _ = rig.psd_axes(step.placement, step.station)
     half = rig.half_aperture_mm()
@@ -205,20 +192,16 @@ def _centre(devices: RigDevices, nominal: RobotModel, rig: Rig, step: Step, serv
                                    f"{min_sum_v:g} V): the beam misses the detector")
         uv = np.array([r.u_mm, r.v_mm])
         if np.abs(uv).max() > half:
-            raise AcquisitionError(f"the spot is outside the PSD aperture (reading {uv.round(3).tolist()} mm, "
-                                   f"aperture {rig.psd_aperture_mm:g} mm)")
+            raise AcquisitionError(outside_aperture(uv, rig))
         if math.hypot(uv[0], uv[1]) <= servo.tol_mm:
             return np.asarray(robot.joints(), dtype=float).copy(), uv, it
         if it == servo.max_iter:
             break
         q = np.asarray(robot.joints(), dtype=float)
-        shift = -(uv[0] * e_u + uv[1] * e_v)
-        twist = np.concatenate((shift, np.zeros(3)))
-        q_new = q + np.linalg.solve(nominal.joint_jacobian(q[None])[0], twist)
+        q_new = servo_step(nominal, q[None], uv[None], e_u[None], e_v[None])[0]
         _check_limits(nominal, q_new, "the centring servo")
         robot.move_joints(q_new, fine=True)
-    raise AcquisitionError(f"the centring servo did not converge to {servo.tol_mm * 1e3:g} um in "
-                           f"{servo.max_iter} moves (last reading {np.hypot(*uv) * 1e3:.2f} um)")
+    raise AcquisitionError(servo_failed(servo, uv))
 
 
 # ---------------------------------------------------------------------- measurements.csv, row by row

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..errors import DeviceError
 from ..model import RobotModel
-from ..rig import laser_direction_local
+from ..controller import move_along_beam
 from ..sim.acquire import POSE_DURATION_S
 from ..sim.world import World
 from .base import RigDevices, SpotReading
@@ -75,7 +75,6 @@ class SimulatedRig:
         self.time_s = 0.0
         self.auto_clock = auto_clock
         self._approaches = 0
-        self._beam_local = laser_direction_local(self.rig.laser_tilt)
         self.station_deg = [math.degrees(a) for a in self.rig.angles]
 
     # ------------------------------------------------------------------ robot
@@ -100,10 +99,8 @@ class SimulatedRig:
     def move_along_tool(self, distance_mm: float, device: str = "robot (simulated)") -> None:
         with self._lock:
             q0 = self.q.copy()
-        flange = self.nominal.fk(q0[None])[0]
-        target = flange.copy()
-        target[:3, 3] += float(distance_mm) * (flange[:3, :3] @ self._beam_local)
-        res = self.nominal.ik(target[None], q0, seed=self.seed, restarts=6)
+        # the controller's move along the nominal beam (perigon.controller), as the batch simulation
+        res = move_along_beam(self.nominal, self.rig, q0[None], np.array([-float(distance_mm)]), seed=self.seed)
         if not res.success[0]:
             raise DeviceError(device, f"refused the linear move of {distance_mm:g} mm along the tool axis: "
                                       f"unreachable (IK residual {res.position_error_mm[0]:.3g} mm)")

@@ -17,7 +17,7 @@ COLORS = {"nominal": "#888888", "pec": "#1f77b4", "radius": "#ff7f0e", "tracker"
           "combined": "#d62728", "pec-paper": "#9467bd", "distance": "#8c564b"}
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,7 +27,7 @@ def _plt():
     return plt
 
 
-def _png(fig) -> bytes:
+def png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight", metadata={"Software": None})
     import matplotlib.pyplot as plt
@@ -38,7 +38,7 @@ def _png(fig) -> bytes:
 
 def point_errors(results: dict, frame: str = "registered") -> bytes:
     """Per-point position error before and after calibration, one panel per method (paper Fig. 6)."""
-    plt = _plt()
+    plt = pyplot()
     n = len(results)
     fig, axes = plt.subplots(n, 1, figsize=(8.0, 2.1 * n + 0.6), sharex=True, squeeze=False)
     for ax, (name, res) in zip(axes[:, 0], results.items()):
@@ -52,12 +52,12 @@ def point_errors(results: dict, frame: str = "registered") -> bytes:
     axes[-1, 0].set_xlabel("validation point")
     fig.suptitle(f"Flange position error at the laser-tracker points ({frame})", fontsize=10)
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)
 
 
 def parameter_errors(preset: dict[str, float], results: dict, names: list[str]) -> bytes:
     """Identified parameter errors (+- 1 std) against the preset (true) errors (paper Table 1 / Fig. 5)."""
-    plt = _plt()
+    plt = pyplot()
     lengths = [n for n in names if RobotModel.is_length(n)]
     angles = [n for n in names if n not in lengths]
     fig, axes = plt.subplots(2, 1, figsize=(9.0, 6.2))
@@ -94,12 +94,12 @@ def parameter_errors(preset: dict[str, float], results: dict, names: list[str]) 
     axes[0].set_title("Identified vs preset parameter errors (lengths)", fontsize=10)
     axes[1].set_title("Identified vs preset parameter errors (angles)", fontsize=10)
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)
 
 
 def singular_values(results: dict, threshold: float) -> bytes:
     """Singular values of the scaled, whitened identification Jacobian: what was identifiable."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     for m, res in results.items():
         sel = res.calibration.selection
@@ -113,12 +113,12 @@ def singular_values(results: dict, threshold: float) -> bytes:
     ax.set_title("Singular values of the scaled identification Jacobian (candidate parameters)", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)
 
 
 def rig_sketch(sim, rig, max_beams: int = 100) -> bytes:
     """3-D sketch: robot base and arm, rotary table, PSD stations, beams of the recorded poses."""
-    plt = _plt()
+    plt = pyplot()
     fig = plt.figure(figsize=(7.0, 5.6))
     ax = fig.add_subplot(projection="3d")
     nominal = sim.nominal
@@ -160,12 +160,12 @@ def rig_sketch(sim, rig, max_beams: int = 100) -> bytes:
     ax.set_box_aspect(hi - lo)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)
 
 
 def comparison_bars(rows: list[dict], paper: dict | None = None, title: str = "") -> bytes:
     """Mean and max error before/after per method, optionally beside the paper's numbers (Fig. 7)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     labels = ["before"] + [r["method"] for r in rows]
     means = [rows[0]["before"]["mean_mm"]] + [r["after"]["mean_mm"] for r in rows]
@@ -185,4 +185,4 @@ def comparison_bars(rows: list[dict], paper: dict | None = None, title: str = ""
     ax.set_title(title or "Position error before and after calibration", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)

@@ -73,7 +73,7 @@ def table_c(rep: Reproduction) -> tuple[list[str], list[list]]:
 
 def fig_table1(rep: Reproduction) -> bytes:
     """Preset, paper-identified and perigon-identified errors per parameter (like the paper's Table 1)."""
-    plt = figures._plt()
+    plt = figures.pyplot()
     rows = rep.table1()
     fig, axes = plt.subplots(2, 1, figsize=(9.0, 6.0))
     for ax, unit in zip(axes, ("mm", "deg")):
@@ -96,12 +96,12 @@ def fig_table1(rep: Reproduction) -> bytes:
     axes[0].set_title("Table 1: preset and identified parameter errors (x: not identifiable, held at nominal)",
                       fontsize=10)
     fig.tight_layout()
-    return figures._png(fig)
+    return figures.png(fig)
 
 
 def text(rep: Reproduction) -> str:
     """The three experiments as printed tables (for the terminal)."""
-    from ..cli._common import format_table
+    from ..textable import format_table
 
     out = ["A. Parameter identification (paper Table 1), perigon pec on the simulated ER3B-C30"]
     h, r = table_a(rep)

@@ -1,7 +1,7 @@
 """The acquisition procedure of paper section III, run against a simulated true world.
 
-For each set and station (O, then A, B, C, D as the table turns) the "controller", which knows only
-the nominal robot and rig:
+For each set and station (O, then A, B, C, D as the table turns) the controller (perigon.controller,
+shared with the device procedure and the planner), which knows only the nominal robot and rig:
 
 1. commands the pose of the plan: beam along the target direction (vertical incidence unless the
    plan tilts it) through the nominal PSD centre at stand-off s1, turned by the planned roll;
@@ -18,27 +18,20 @@ so the batch gives exactly what a pose-by-pose run with the same draws gives).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from ..errors import AcquisitionError, InputError
-from ..kinematics import frame_from_z
+from ..controller import (ServoSettings, commanded_joints, joint_hints, move_along_beam, nominal_targets,
+                          outside_aperture, pose_one_starts, servo_failed, servo_step, unreachable, wrist_flipped)
+from ..errors import AcquisitionError
 from ..measurements import Measurements
 from ..model import RobotModel
-from ..plan import Plan, beam_directions
-from ..rig import STATIONS, Rig, laser_direction_local, laser_mount_rotation
+from ..plan import Plan
+from ..rig import STATIONS, Rig
 from .world import World
 
 POSE_DURATION_S = 15.0   # simulated time per recorded pose (move, servo, settle), for drift and time_s
-
-
-@dataclass(frozen=True)
-class ServoSettings:
-    tol_mm: float = 1e-3
-    max_iter: int = 30
 
 
 def _streams(seed: int, n_sets: int, n_joints: int, max_iter: int):
@@ -49,117 +42,6 @@ def _streams(seed: int, n_sets: int, n_joints: int, max_iter: int):
     psd = g_psd.standard_normal((n_sets, 5, 2, max_iter + 1, 2))
     table = g_table.standard_normal((n_sets, 5))
     return joint, psd, table
-
-
-def nominal_targets(nominal: RobotModel, rig: Rig, plan: Plan):
-    """Flange target poses (S*5, 4, 4) for pose 1 and the pose-2 moves (S*5,) [mm], and beam directions."""
-    mount = laser_mount_rotation(rig.laser_tilt)
-    local_o = np.array([rig.laser_offset_mm[0], rig.laser_offset_mm[1], 0.0])
-    poses, moves, dirs, stations, placements = [], [], [], [], []
-    for ps in plan.sets:
-        w = beam_directions(rig, ps)
-        e1 = rig.placements[ps.placement].e1
-        rolls = np.array([t.roll for t in ps.targets])
-        r_beam = frame_from_z(w, rolls, x_ref=e1)
-        r_flange = r_beam @ mount.T
-        for k, t in enumerate(ps.targets):
-            point = rig.station_point(ps.placement, t.station)
-            origin = point - t.standoffs[0] * w[k]
-            tf = np.eye(4)
-            tf[:3, :3] = r_flange[k]
-            tf[:3, 3] = origin - r_flange[k] @ local_o
-            poses.append(tf)
-            moves.append(t.standoffs[1] - t.standoffs[0])
-            dirs.append(w[k])
-            stations.append(STATIONS.index(t.station))
-            placements.append(ps.placement)
-    return (np.array(poses), np.array(moves), np.array(dirs), np.array(stations), np.array(placements))
-
-
-def joint_hints(plan: Plan, n_joints: int) -> tuple[np.ndarray, np.ndarray]:
-    """(S*5, n) starting joints from the plan's q_hint_deg and (S*5,) whether each target has one."""
-    hints = np.zeros((sum(len(ps.targets) for ps in plan.sets), n_joints))
-    has = np.zeros(hints.shape[0], dtype=bool)
-    i = 0
-    for ps in plan.sets:
-        for t in ps.targets:
-            if t.q_hint is not None:
-                if len(t.q_hint) != n_joints:
-                    raise InputError(f"plan: set {i // 5 + 1}, station {t.station}: q_hint_deg has "
-                                     f"{len(t.q_hint)} joint angles, the robot has {n_joints} joints")
-                hints[i] = t.q_hint
-                has[i] = True
-            i += 1
-    return hints, has
-
-
-def wrist_flipped(plan: Plan) -> np.ndarray:
-    """(S*5,) True where the plan asks for the flipped wrist configuration."""
-    return np.array([t.wrist == "flipped" for ps in plan.sets for t in ps.targets])
-
-
-def flip_wrist_seed(nominal: RobotModel, q: np.ndarray) -> np.ndarray:
-    """Starting joints for the other wrist configuration of a spherical wrist: with e_j = q_j + theta_j,
-    (e4, e5, e6) -> (e4 + pi, -e5, e6 + pi), wrapped into the joint limits where a turn allows."""
-    out = q.copy()
-    t = nominal.params[:, 3]
-    out[:, 3] = q[:, 3] + math.pi
-    out[:, 4] = -(q[:, 4] + t[4]) - t[4]
-    out[:, 5] = q[:, 5] + math.pi
-    lim = nominal.limits
-    for j in (3, 4, 5):
-        for _ in range(2):
-            out[:, j] = np.where(out[:, j] > lim[j, 1], out[:, j] - 2 * math.pi, out[:, j])
-            out[:, j] = np.where(out[:, j] < lim[j, 0], out[:, j] + 2 * math.pi, out[:, j])
-    return out
-
-
-def _home(nominal: RobotModel) -> np.ndarray:
-    lim = nominal.finite_limits()
-    return np.clip(np.zeros(nominal.n_joints), lim[:, 0], lim[:, 1])
-
-
-def pose_one_starts(nominal: RobotModel, targets: np.ndarray, hints: np.ndarray, has_hint: np.ndarray,
-                    seed: int = 0):
-    """IK starts (T, n) [rad] of the pose-1 targets, as the controller takes them: a target's joint hint
-    where the plan gives one, else the IK solution of the plan's first pose from the controller's
-    home (the zero joint vector clipped into the limits). Returns (starts, the first pose's IKResult)."""
-    first = nominal.ik(targets[:1], _home(nominal), seed=seed, restarts=6)
-    return np.where(has_hint[:, None], hints, first.q[0]), first
-
-
-def commanded_joints(nominal: RobotModel, targets: np.ndarray, q_start: np.ndarray, flipped: np.ndarray, *,
-                     seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pose-1 joints the controller commands (nominal IK from ``q_start``; the other wrist
-    configuration where ``flipped``). Returns (q, ok, residual_mm); shared by the acquisition and
-    the planner so that a plan is judged with the joints the robot will take."""
-    res = nominal.ik(targets, q_start, seed=seed, restarts=6)
-    q, ok, err = res.q.copy(), res.success.copy(), res.position_error_mm.copy()
-    if flipped.any():
-        again = nominal.ik(targets[flipped], flip_wrist_seed(nominal, q[flipped]), seed=seed, restarts=0)
-        q[flipped] = again.q
-        really = np.cos(again.q[:, 3] - res.q[flipped][:, 3]) < -0.5
-        ok[flipped] = again.success & really
-        err[flipped] = again.position_error_mm
-    return q, ok, err
-
-
-def move_along_beam(nominal: RobotModel, rig: Rig, q1: np.ndarray, moves: np.ndarray, *, seed: int = 0):
-    """Pose-2 joints: the nominal flange moved back along the nominal beam by ``moves`` [mm]."""
-    t_nom = nominal.fk(q1)
-    beam = t_nom[:, :3, :3] @ laser_direction_local(rig.laser_tilt)
-    tgt = t_nom.copy()
-    tgt[:, :3, 3] -= moves[:, None] * beam
-    return nominal.ik(tgt, q1, seed=seed, restarts=6)
-
-
-def _ik_or_fail(nominal: RobotModel, targets, q0, labels, what: str, seed: int) -> np.ndarray:
-    res = nominal.ik(targets, q0, seed=seed, restarts=6)
-    if not res.success.all():
-        i = int(np.flatnonzero(~res.success)[0])
-        raise AcquisitionError(f"{labels[i]}: {what} is unreachable for {nominal.name} within its joint "
-                               f"limits (IK residual {res.position_error_mm[i]:.3g} mm)")
-    return res.q
 
 
 def _servo(world: World, nominal: RobotModel, rig: Rig, q_cmd, eps, placement, station, repeat,
@@ -181,9 +63,7 @@ def _servo(world: World, nominal: RobotModel, rig: Rig, q_cmd, eps, placement, s
         off = np.abs(uv).max(axis=1) > half
         if off.any():
             i = idx[np.flatnonzero(off)[0]]
-            raise AcquisitionError(f"{labels[i]}, pose {pose}: the spot is outside the PSD aperture "
-                                   f"(reading {uv[np.flatnonzero(off)[0]].round(3).tolist()} mm, "
-                                   f"aperture {rig.psd_aperture_mm:g} mm)")
+            raise AcquisitionError(f"{labels[i]}, pose {pose}: {outside_aperture(uv[np.flatnonzero(off)[0]], rig)}")
         reading[idx] = uv
         done = np.hypot(uv[:, 0], uv[:, 1]) <= settings.tol_mm
         iters[idx] = it
@@ -193,14 +73,9 @@ def _servo(world: World, nominal: RobotModel, rig: Rig, q_cmd, eps, placement, s
             return q_cmd, reading, iters
         if it == settings.max_iter:
             break
-        shift = -(reading[idx, :1] * eu[idx] + reading[idx, 1:] * ev[idx])
-        twist = np.concatenate((shift, np.zeros_like(shift)), axis=1)
-        jac = nominal.joint_jacobian(q_cmd[idx])
-        q_cmd[idx] += np.linalg.solve(jac, twist[:, :, None])[:, :, 0]
+        q_cmd[idx] = servo_step(nominal, q_cmd[idx], reading[idx], eu[idx], ev[idx])
     i = int(np.flatnonzero(active)[0])
-    raise AcquisitionError(f"{labels[i]}, pose {pose}: the centring servo did not converge to "
-                           f"{settings.tol_mm * 1e3:g} um in {settings.max_iter} moves "
-                           f"(last reading {np.hypot(*reading[i]) * 1e3:.2f} um)")
+    raise AcquisitionError(f"{labels[i]}, pose {pose}: {servo_failed(settings, reading[i])}")
 
 
 def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
@@ -222,8 +97,7 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
     labels = [f"set {i // 5 + 1}, station {STATIONS[stations[i]]}" for i in range(5 * n_sets)]
     starts, first = pose_one_starts(nominal, targets, hints, has_hint, seed)
     if not first.success.all():
-        raise AcquisitionError(f"{labels[0]}: the first pose is unreachable for {nominal.name} within its joint "
-                               f"limits (IK residual {first.position_error_mm[0]:.3g} mm)")
+        raise unreachable(labels[0], "the first pose", nominal, first.position_error_mm[0])
     out_q = np.zeros((n_sets, 5, 2, n))
     out_uv = np.zeros((n_sets, 5, 2, 2))
     sigma_q = world.noise.joint_rad
@@ -241,15 +115,13 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
                 if not ok.all():
                     i = int(np.flatnonzero(~ok)[0])
                     what = "the commanded pose" + (" with the flipped wrist" if flipped[sl][i] else "")
-                    raise AcquisitionError(f"{lab[i]}: {what} is unreachable for {nominal.name} within its joint "
-                                           f"limits (IK residual {err[i]:.3g} mm)")
+                    raise unreachable(lab[i], what, nominal, err[i])
             else:
                 res = move_along_beam(nominal, rig, q_cmd, moves[sl], seed=seed)
                 if not res.success.all():
                     i = int(np.flatnonzero(~res.success)[0])
-                    raise AcquisitionError(f"{lab[i]}, pose 2: the move along the beam is unreachable for "
-                                           f"{nominal.name} within its joint limits (IK residual "
-                                           f"{res.position_error_mm[i]:.3g} mm)")
+                    raise unreachable(f"{lab[i]}, pose 2", "the move along the beam", nominal,
+                                      res.position_error_mm[i])
                 q_cmd = res.q
             eps = sigma_q * j_noise[start:stop, :, pose - 1].reshape(-1, n)
             noise = p_noise[start:stop, :, pose - 1].reshape(-1, servo.max_iter + 1, 2)
