@@ -340,7 +340,11 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
     from the constraints (`Problem.nulls`)."""
     x = problem.x0 if x is None else x
     _, jac = problem.evaluate(x)
-    js = jac * problem.typical[None, :]
+    jac *= problem.typical[None, :]
+    # every quantity below (pivots, projections, signals) depends only on J^T J: work on the
+    # triangular factor of J (n rows) instead of J itself (m rows, a session's many poses)
+    js = np.linalg.qr(jac, mode="r") if jac.shape[0] > jac.shape[1] else jac
+    del jac
     free = problem.free0.copy()
     is_robot = np.array([b == ROBOT for b in problem.block_of])
     kept = np.zeros(problem.n, dtype=bool)
@@ -573,18 +577,40 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         return with_prior(r, z)
 
     def jac(z):
+        # the Jacobian of the free columns, scaled, with the prior's rows below, built in one array
+        # (a long session's m rows are the memory: no second copy of them is made here)
         key = z.tobytes()
         if cache.get("key") != key or cache.get("j") is None:
-            r, j = problem.evaluate(full(z), jacobian=True)
+            cache.pop("j", None)                        # the previous Jacobian is not needed any more
+            r, j_full = problem.evaluate(full(z), jacobian=True)
+            j = np.empty((problem.m + pri.size, idx.size))
+            np.take(j_full, idx, axis=1, out=j[:problem.m])
+            del j_full
+            j[:problem.m] *= s[None, :]
+            if loss != "linear":
+                j[:problem.m] *= robust_residuals(r, loss, f_scale)[1][:, None]
             cache.update(key=key, r=r, j=j)
-        j = cache["j"][:, idx] * s[None, :]
-        if loss != "linear":
-            j = j * robust_residuals(cache["r"], loss, f_scale)[1][:, None]
+        j = cache["j"]
         if pri.size:
-            jp = np.zeros((pri.size, idx.size))
-            jp[np.arange(pri.size), pri] = weight[0] * prior_gain
-            j = np.vstack((j, jp))
+            j[problem.m:] = 0.0
+            j[problem.m + np.arange(pri.size), pri] = weight[0] * prior_gain
         return j
+
+    def data_factor(z, robust: bool):
+        """(R, r): the triangular factor (p, p) of the free columns' whitened data Jacobian in natural
+        units (robust-weighted with ``robust``), and the data residuals, at z; from the Jacobian the
+        solver last asked for when it was at z, so that no second m-row matrix is made."""
+        if cache.get("key") != z.tobytes() or cache.get("j") is None or (loss != "linear" and not robust):
+            r, j_full = problem.evaluate(full(z), jacobian=True)
+            jz = j_full[:, idx] * s[None, :]
+            del j_full
+            if robust and loss != "linear":
+                jz *= robust_residuals(r, loss, f_scale)[1][:, None]
+        else:
+            r, jz = cache["r"], cache["j"][:problem.m]
+        rz = np.linalg.qr(jz, mode="r") if jz.shape[0] > jz.shape[1] else jz
+        rr = robust_residuals(r, loss, f_scale)[0] if robust else r
+        return rz / s[None, :], rr
 
     n_iter = 0
     if idx.size == 0:
@@ -608,18 +634,19 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
                 break
             # empirical Bayes: where the data scatter more than the noise model says (sigma_hat > 1),
             # weigh them by the scatter they show, i.e. the prior by sigma_hat, and solve again
-            r_now, j_now = problem.evaluate(full(z), jacobian=True)
-            rr, dr = robust_residuals(r_now, loss, f_scale)
+            rf, rr = data_factor(z, robust=True)
             precision = np.zeros(idx.size)
             precision[pri] = 1.0 / psd[pri] ** 2
-            _, sigma2 = _covariance(j_now[:, idx] * dr[:, None], precision, rr, problem.m)
+            _, sigma2 = _covariance(rf, precision, rr, problem.m)
             new = max(1.0, math.sqrt(sigma2))
             if abs(new - weight[0]) <= 0.01 * weight[0]:
                 break
             weight[0] = new
     x = full(z)
-    r, jfull = problem.evaluate(x, jacobian=True)
-    jf = jfull[:, idx]
+    if idx.size:
+        rf, r = data_factor(z, robust=False)
+    else:
+        r, _ = problem.evaluate(x, jacobian=False)
     precision = np.zeros(idx.size)
     precision[pri] = 1.0 / psd[pri] ** 2
     std = np.full(problem.n, np.nan)
@@ -627,7 +654,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
     corr = np.zeros((idx.size, idx.size))
     sigma2 = float(r @ r) / max(problem.m - idx.size, 1)
     if idx.size:
-        cov, sigma2 = _covariance(jf, precision, r, problem.m)
+        cov, sigma2 = _covariance(rf, precision, r, problem.m)
         d = np.sqrt(np.maximum(np.diag(cov), 0.0))
         std[idx] = d
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -675,7 +702,8 @@ def robust_residuals(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarr
 def _covariance(jf: np.ndarray, precision: np.ndarray, r: np.ndarray, m: int) -> tuple[np.ndarray, float]:
     """(Posterior) covariance of the free columns and the data residual's scale sigma_hat^2.
 
-    jf: whitened data Jacobian (m, p) in natural units; precision: (p,) prior precision 1/sd^2 (0
+    jf: whitened data Jacobian (m, p) in natural units, or its triangular factor R (J = Q R: the
+    same J^T J, the same result); ``m`` the number of data rows; precision: (p,) prior precision 1/sd^2 (0
     where there is no prior); r: whitened data residuals. sigma_hat^2 = |r|^2 / (m - p_eff), with
     p_eff = trace(J^T J (J^T J + P)^-1) the number of columns the data (not the prior) determine;
     covariance = (J^T J / sigma_hat^2 + P)^-1, through an SVD of the stacked square-root system so
@@ -684,7 +712,7 @@ def _covariance(jf: np.ndarray, precision: np.ndarray, r: np.ndarray, m: int) ->
     if np.any(precision > 0):
         # effective parameters, with the declared noise (sigma_hat = 1)
         u, sv, _ = np.linalg.svd(np.vstack((jf, np.diag(np.sqrt(precision)))), full_matrices=False)
-        p_eff = float(np.sum(u[:m] ** 2))
+        p_eff = float(np.sum(u[:jf.shape[0]] ** 2))
     else:
         p_eff = float(p)
     dof = max(m - p_eff, 1.0)

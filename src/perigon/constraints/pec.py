@@ -84,6 +84,8 @@ class PecAngles:
     scale_why = "angle-only constraints cannot see it; a known length (the plate radius R) fixes it"
 
     def __init__(self, spots: BeamSpots, rig: Rig, *, indexing_free: bool = False):
+        if spots.robot_rows is not None:
+            raise ValueError("these spots give in-plane rows only (a table geometry uses them)")
         self.spots, self.rig = spots, rig
         self.indexing_free = indexing_free
         phi = np.asarray(rig.angles)

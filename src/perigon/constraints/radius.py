@@ -29,6 +29,8 @@ class RadiusDistances:
     unit = "mm"
 
     def __init__(self, spots: BeamSpots, rig: Rig, *, radius_free: bool = False):
+        if spots.robot_rows is not None:
+            raise ValueError("these spots give in-plane rows only (a table geometry uses them)")
         self.spots, self.rig = spots, rig
         self.radius_free = radius_free
         self.radius = radius_block(rig, radius_free)

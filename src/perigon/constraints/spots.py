@@ -30,6 +30,8 @@ from .base import Block, Null, State, perpendicular_basis, skew
 
 LASER = "laser"
 PLANE = "psd_plane"
+#: poses per block of the robot-parameter Jacobian (bounds the memory of a long session)
+JACOBIAN_BLOCK = 4096
 
 
 class BeamSpots:
@@ -72,6 +74,10 @@ class BeamSpots:
         self.time_h = np.nan_to_num(meas.time_s, nan=0.0) / 3600.0
         self.m = m
         self.laser, self.plane = self._make_blocks()
+        #: (M, k, 3) rows onto which the robot-parameter Jacobian of the spots is projected as it is
+        #: computed (a constraint that needs only in-plane components sets it, e.g. the table geometry),
+        #: so that the full (M, 3, K) array of a long session is never made; None: all three components
+        self.robot_rows: np.ndarray | None = None
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
@@ -141,9 +147,8 @@ class BeamSpots:
         out = (c, None, None, None, n)
         if jac:
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
-            jr = robot.param_jacobian(self.q)                                          # (M,6,K)
             lever = skew(spot - p)
-            d_robot = proj @ (jr[:, :3] - lever @ jr[:, 3:])
+            d_robot = self._robot_jacobian(robot, proj, lever)
             dl = np.zeros((self.m, 3, len(lv)))
             dl[:, :, 0] = r[:, :, 0]
             dl[:, :, 1] = r[:, :, 1]
@@ -166,6 +171,20 @@ class BeamSpots:
                 d_plane[:, :, col] = -u * (np.einsum("mi,mi->m", rel, dn) / nu)[:, None]
             out = (c, d_robot, d_laser, d_plane, n)
         state.cache[key] = out
+        return out
+
+    def _robot_jacobian(self, robot: RobotModel, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
+        """(M, 3, K) derivative of the spots with respect to the robot parameters (or (M, k, K) onto
+        ``robot_rows``), proj (J_p - [spot - p]x J_w), computed over blocks of poses so that the (N, 6, K) parameter
+        Jacobian of a long session (thousands of sets) never exists whole."""
+        k = 5 * robot.n_joints
+        if self.robot_rows is not None:
+            proj = self.robot_rows @ proj
+        out = np.empty((self.m, proj.shape[1], k))
+        for start in range(0, self.m, JACOBIAN_BLOCK):
+            sl = slice(start, min(start + JACOBIAN_BLOCK, self.m))
+            jr = robot.param_jacobian(self.q[sl])                                    # (B, 6, K)
+            np.matmul(proj[sl], jr[:, :3] - lever[sl] @ jr[:, 3:], out=out[sl])
         return out
 
     def joint_sensitivity(self, robot: RobotModel) -> np.ndarray:

@@ -64,6 +64,7 @@ class TableGeometry:
         self.e1 = np.array([pl.e1 for pl in rig.placements])[self.place]
         self.c0 = spots.c0
         self.basis = np.stack((spots.ea_group[spots.group], spots.eb_group[spots.group]), axis=1)   # (M, 2, 3)
+        spots.robot_rows = self.basis          # only the in-plane components of the spots' robot Jacobian
         cov = spots.spot_covariance(nominal, rig.noise.joint_sigma_rad, rig.noise.psd_sigma_mm)
         chol = np.linalg.cholesky(cov)
         self.whitener = np.linalg.inv(chol)                                                   # (M, 2, 2)
@@ -98,9 +99,16 @@ class TableGeometry:
         return np.ones(self.m)
 
     def whiten(self, rows: np.ndarray) -> np.ndarray:
-        """Rows (2M,) or (2M, k): each pose's pair times its whitening matrix."""
+        """Rows (2M,) or (2M, k): each pose's pair times its whitening matrix (lower triangular, so
+        the second row first: done in place, no copy of a long session's Jacobian)."""
+        if not rows.flags.c_contiguous or not rows.flags.writeable:
+            rows = np.array(rows)
         shaped = rows.reshape((self.spots.m, 2) + rows.shape[1:])
-        return np.einsum("mab,mb...->ma...", self.whitener, shaped).reshape(rows.shape)
+        w = self.whitener.reshape((self.spots.m, 2, 2) + (1,) * (rows.ndim - 1))
+        shaped[:, 1] *= w[:, 1, 1]
+        shaped[:, 1] += w[:, 1, 0] * shaped[:, 0]
+        shaped[:, 0] *= w[:, 0, 0]
+        return rows
 
     # ------------------------------------------------------------------ evaluation
     def _frame(self, n: np.ndarray):
@@ -140,7 +148,7 @@ class TableGeometry:
         def rows(d3: np.ndarray) -> np.ndarray:                        # (M, 3, k) -> (2M, k)
             return np.einsum("mai,mik->mak", proj, d3).reshape(2 * spots.m, -1)
 
-        jac = {ROBOT: rows(d_r), spots.laser: rows(d_l)}
+        jac = {ROBOT: d_r.reshape(2 * spots.m, -1), spots.laser: rows(d_l)}
         # plane: the spot moves (d_p) and so do the station points (through n and h)
         dx_p = np.zeros((spots.m, 3, 3))
         dx_p[:, :, 2] = n
