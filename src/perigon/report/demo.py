@@ -125,7 +125,7 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
                 "<h2>What each method identified, and what it could not</h2>"]
     sections += [method_section(m, res) for m, res in result.results.items()]
     sections += [img_html(figs["fig-parameters.png"], "Identified parameter errors with +-1 standard deviation, "
-                          "against the preset (true) errors; crosses at zero: not identifiable, held at nominal"),
+                          "against the preset (true) errors; crosses at zero: not identifiable, at its prior (nominal)"),
                  table_html(p_headers, p_rows, floatfmt="{:.4f}"),
                  img_html(figs["fig-singular-values.png"], "Singular values of the identification Jacobian, columns "
                           "scaled by a typical error (0.1 mm, 0.01 deg) and rows by the noise: values below the "

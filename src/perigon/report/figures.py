@@ -85,7 +85,7 @@ def parameter_errors(preset: dict[str, float], results: dict, names: list[str]) 
                         label=f"{m} identified (+-1 std)")
             if hollow:
                 ax.scatter(hollow, np.zeros(len(hollow)), marker="x", s=14, color=COLORS.get(m, "k"), alpha=0.5,
-                           label=f"{m}: not identifiable (held at nominal)")
+                           label=f"{m}: not identifiable (at its prior: nominal)")
         ax.set_xticks(x)
         ax.set_xticklabels(group, rotation=0)
         ax.set_ylabel(f"parameter error ({unit})")

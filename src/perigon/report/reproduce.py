@@ -14,9 +14,10 @@ WHY_DIFFERENT = [
     "so no PEC calibration can identify them (the paper's Table 1 lists identified values close to the preset "
     "ones; perigon leaves them at nominal and says why). The registration of the validation points absorbs them.",
     "d6 moves the flange along the laser beam and theta6 turns it about the beam: a beam (a line) sees neither. "
-    "The d6 error of 0.2 mm therefore stays in every flange position after any PSD calibration.",
+    "The d6 error of 0.2 mm therefore stays in every flange position after any PSD calibration, until the TCP "
+    "is taught (after the base and TCP fit it is gone).",
     "Angles do not change when every length of the robot is scaled by the same factor: PEC alone cannot fix the "
-    "scale, so one length is held at nominal (the radius constraint, which knows R, does see it).",
+    "scale, which the prior on the link lengths then holds (the radius constraint, which knows R, does see it).",
     "Read with dot products, the printed eqs. (10)-(11) are the linearisation of |AB|^2 - 2 OA.OB = 0, which holds "
     "for a 60 deg angle, not 90 deg: solved literally (the pec-paper row) they drive the model away from the truth.",
     "With the beam vertical on one table placement, a set differs from another only by the roll about the beam "
@@ -24,7 +25,10 @@ WHY_DIFFERENT = [
     "of eq. (12). perigon's default plan alternates the wrist configuration between sets to see more; `perigon "
     "plan` and `--method combined` go much further.",
     "perigon validates on laser-tracker points with the AT960's noise and the robot's 0.02 mm repeatability, after "
-    "a best-fit registration; even a perfect model shows about 0.02 mm there.",
+    "a best-fit registration of the base frame (and, in the demo, also of the TCP); even a perfect model shows "
+    "about 0.02 mm there.",
+    "perigon puts a prior on every parameter (0.2 mm, 0.03 deg): what the plan cannot see stays at nominal "
+    "instead of leaking into the parameters it sees, at the price of shrinking the corrections it is unsure of.",
 ]
 
 
@@ -93,7 +97,7 @@ def fig_table1(rep: Reproduction) -> bytes:
         ax.set_ylabel(f"error ({unit})")
         ax.axhline(0, color="k", lw=0.5)
     axes[0].legend(fontsize=7)
-    axes[0].set_title("Table 1: preset and identified parameter errors (x: not identifiable, held at nominal)",
+    axes[0].set_title("Table 1: preset and identified parameter errors (x: not identifiable, at its prior: nominal)",
                       fontsize=10)
     fig.tight_layout()
     return figures.png(fig)
