@@ -68,7 +68,10 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
     session = Session(nominal=nominal, nominal_id=ROBOT, rig=sim.world.rig, measurements=sim.measurements,
                       tracker=sim.tracker_calibration if tracker else None)
     cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"))
-    v = validate(nominal, cal.model, sim.tracker).summary()
+    # the user's nominal reflector offset is its drawing's (here the true one); the calibrated model
+    # brings its own estimate, as `perigon validate` takes it from the model file
+    v = validate(nominal, cal.model, sim.tracker, tool_mm=sim.world.tracker_tool_mm,
+                 calibrated_tool_mm=cal.extra.get("tracker_tool_mm")).summary()
     floor = validate(nominal, sim.world.robot, sim.tracker, tool_mm=sim.world.tracker_tool_mm).summary()
     return Outcome(v["registered"]["nominal"]["mean_mm"], v["registered"]["calibrated"]["mean_mm"],
                    v["registered_tool"]["nominal"]["mean_mm"], v["registered_tool"]["calibrated"]["mean_mm"],
