@@ -96,6 +96,8 @@ FILE_KINDS: dict[str, FileKind] = {
     "json": FileKind("a JSON model written by perigon export", _is_export_json),
     "dh-table": FileKind("a DH table written by perigon export",
                          _starts_with(b"joint,a_mm,alpha_deg,d_mm,theta_deg,beta_deg,min_deg,max_deg")),
+    "iso9283-poses": FileKind("a pose table written by perigon iso9283 poses",
+                              _starts_with(b"pose,x_cmd,y_cmd,z_cmd,roll,pitch,yaw,")),
 }
 
 FOLDER_KINDS: dict[str, FolderKind] = {
@@ -107,6 +109,8 @@ FOLDER_KINDS: dict[str, FolderKind] = {
                             _contains(b"<title>perigon reproduce")),
     "montecarlo": FolderKind("a folder written by perigon montecarlo", "montecarlo.csv",
                              _starts_with(b"trial_seed,method,")),
+    "report": FolderKind("a report folder written by perigon report", "report.html",
+                         _contains(b"<title>perigon report")),
 }
 
 

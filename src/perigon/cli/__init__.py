@@ -13,7 +13,7 @@ import click
 
 #: command name -> (module in perigon.cli, attribute, one-line help shown by `perigon --help`)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "demo": ("demo_cmd", "demo", "The main job: simulate, calibrate (pec, radius, tracker), validate, report."),
+    "demo": ("demo_cmd", "demo", "The main job: simulate, calibrate (pec, radius, tracker, combined), validate, report."),
     "reproduce": ("reproduce_cmd", "reproduce", "The paper's section IV experiments in simulation, beside its numbers."),
     "robots": ("robots_cmd", "robots", "List the built-in robots."),
     "fk": ("fk_cmd", "fk", "Forward kinematics: flange pose for joint angles in degrees."),
@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "calibrate": ("calibrate_cmd", "calibrate", "Identify the kinematic parameters (pec, radius, tracker, ...)."),
     "montecarlo": ("montecarlo_cmd", "montecarlo", "Distribution of validation errors over many simulated seeds."),
     "validate": ("validate_cmd", "validate", "Position errors of a calibrated model at laser-tracker points."),
+    "report": ("report_cmd", "report", "The HTML report of a calibrated model (and held-out tracker points)."),
+    "iso9283": ("iso9283_cmd", "iso9283", "ISO 9283 test poses for a robot, and AP, RP, AD from measured poses."),
     "export": ("export_cmd", "export", "Export a (calibrated) model as URDF, JSON or a DH table (CSV)."),
     "compensate": ("compensate_cmd", "compensate",
                    "Joint angles (deg) and nominal-controller poses (mm, deg) reaching target poses."),
