@@ -103,7 +103,8 @@ def test_cli_validate_iso9283(tmp_path, capsys):
     # text output names the figures and the clauses
     assert main(["validate", str(model), str(sim / "tracker.csv"), "--iso9283", "--cycles", "5"]) == 0
     out = capsys.readouterr().out
-    assert "ISO 9283" in out and "7.2.1" in out and "7.2.2" in out and "7.4.2" in out and "P2 -> P4" in out
+    assert "ISO 9283" in out and "barycentre" in out and "l̄ + 3 S_l" in out and "D̄ - D_c" in out and "P2 -> P4" in out
+    assert "7.2.1" not in out          # definitions, not clause numbers quoted from memory
 
 
 def test_cli_iso9283_input_errors(tmp_path, capsys):
@@ -119,3 +120,111 @@ def test_cli_iso9283_input_errors(tmp_path, capsys):
     assert main(["validate", model, str(sim / "tracker.csv"), "--nominal", "er3b-c30", "--iso9283",
                  "--truth", str(sim / "rig.toml")]) == 2
     assert "truth" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------- from measurements (issue 13)
+
+
+def _measured_file(tmp_path, *, with_cmd=True):
+    """Three cycles through P1..P5, attained positions written by hand (mm), commanded given."""
+    cmd = {"P1": (500.0, 0.0, 300.0), "P2": (420.0, -80.0, 220.0), "P3": (580.0, -80.0, 220.0),
+           "P4": (580.0, 80.0, 380.0), "P5": (420.0, 80.0, 380.0)}
+    # attained = commanded + a fixed offset per pose + a small scatter per cycle
+    offset = {"P1": (0.10, 0.00, 0.00), "P2": (0.00, 0.20, 0.00), "P3": (0.00, 0.00, -0.30),
+              "P4": (0.05, 0.05, 0.05), "P5": (-0.10, 0.00, 0.10)}
+    scatter = [(0.01, 0.0, 0.0), (-0.01, 0.0, 0.0), (0.0, 0.02, 0.0)]
+    lines = ["Pose,Cycle,X,Y,Z" + (",x_cmd,y_cmd,z_cmd" if with_cmd else "")]
+    for c in range(3):
+        for p in ("P1", "P5", "P4", "P3", "P2"):
+            a = np.add(np.add(cmd[p], offset[p]), scatter[c])
+            row = [p, str(c + 1)] + [f"{v:.4f}" for v in a] + ([f"{v:.4f}" for v in cmd[p]] if with_cmd else [])
+            lines.append(",".join(row))
+    f = tmp_path / "measured.csv"
+    f.write_text("\n".join(lines) + "\n")
+    return f, cmd, offset, scatter
+
+
+def test_evaluate_matches_a_hand_computation(tmp_path, capsys):
+    f, cmd, offset, scatter = _measured_file(tmp_path)
+    assert main(["iso9283", "evaluate", str(f), "--frame", "base", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    # by hand: the scatter of the three cycles is (+0.01, 0, 0), (-0.01, 0, 0), (0, 0.02, 0): its mean is
+    # (0, 0.02/3, 0), so the barycentre of P1 is cmd + (0.10, 0.00667, 0): AP = sqrt(0.1^2 + 0.00667^2)
+    s_mean = np.mean(scatter, axis=0)
+    for p in cmd:
+        ap = float(np.linalg.norm(np.add(offset[p], s_mean)))
+        assert doc["poses"][p]["AP_mm"] == pytest.approx(ap, abs=1e-9)
+    # RP: distances of the three scatter points from their mean, l = |s_j - s_mean|
+    lj = [float(np.linalg.norm(np.subtract(s, s_mean))) for s in scatter]
+    l_mean = sum(lj) / 3
+    s_l = math.sqrt(sum((v - l_mean) ** 2 for v in lj) / 2)
+    for p in cmd:
+        assert doc["poses"][p]["RP_mm"] == pytest.approx(l_mean + 3 * s_l, abs=1e-9)
+    # AD between P2 and P4 over the three cycles: the scatter is the same for both poses in a cycle, so
+    # every attained distance is |(P4 + o4) - (P2 + o2)|
+    d = float(np.linalg.norm(np.add(cmd["P4"], offset["P4"]) - np.add(cmd["P2"], offset["P2"])))
+    d_c = float(np.linalg.norm(np.subtract(cmd["P4"], cmd["P2"])))
+    dist = doc["distance"]
+    assert dist["pair"] == ["P2", "P4"] and dist["cycles"] == 3
+    assert dist["AD_mm"] == pytest.approx(d - d_c, abs=1e-9)
+    assert dist["RD_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert main(["iso9283", "evaluate", str(f), "--frame", "base"]) == 0
+    text = capsys.readouterr().out
+    assert "barycentre" in text and "l̄ + 3 S_l" in text and "D̄ - D_c" in text
+
+
+def test_evaluate_in_the_fitted_frame_and_with_joints_through_a_model(tmp_path, capsys):
+    f, cmd, offset, scatter = _measured_file(tmp_path)
+    # a rigid motion of every measured position changes nothing in the fitted frame's RP and AD
+    text = f.read_text().splitlines()
+    c, s = math.cos(0.4), math.sin(0.4)
+    out = [text[0]]
+    for line in text[1:]:
+        cells = line.split(",")
+        x, y, z = (float(v) for v in cells[2:5])
+        cells[2:5] = [f"{c * x - s * y + 1000:.6f}", f"{s * x + c * y - 250:.6f}", f"{z + 40:.6f}"]
+        out.append(",".join(cells))
+    g = tmp_path / "moved.csv"
+    g.write_text("\n".join(out) + "\n")
+    assert main(["iso9283", "evaluate", str(f), "--frame", "base", "--json"]) == 0
+    base = json.loads(capsys.readouterr().out)
+    assert main(["iso9283", "evaluate", str(g), "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    for p in cmd:
+        assert fit["poses"][p]["RP_mm"] == pytest.approx(base["poses"][p]["RP_mm"], abs=1e-5)
+    # the fit makes the barycentres as close to the commanded positions as a rigid motion can
+    assert sum(v["AP_mm"] ** 2 for v in fit["poses"].values()) <= sum(v["AP_mm"] ** 2 for v in base["poses"].values())
+    assert fit["distance"]["AD_mm"] == pytest.approx(base["distance"]["AD_mm"], abs=1e-5)
+    # commanded positions from joints: poses written by `iso9283 poses`, measured where the model says
+    poses = tmp_path / "poses.csv"
+    assert main(["iso9283", "poses", "--robot", "er3b-c30", "--cube-center", "450,0,300", "--cube-side", "200",
+                 "--out", str(poses)]) == 0
+    capsys.readouterr()
+    rows = [line.split(",") for line in poses.read_text().splitlines()]
+    assert rows[0][:7] == ["pose", "x_cmd", "y_cmd", "z_cmd", "roll", "pitch", "yaw"]
+    from perigon.model import load_robot
+
+    robot = load_robot("er3b-c30")
+    meas = ["pose,cycle,x,y,z,q1,q2,q3,q4,q5,q6"]
+    for cyc in range(2):
+        for r in rows[1:]:
+            q = [float(v) for v in r[7:13]]
+            p = robot.fk(np.radians(q))[0, :3, 3]
+            assert np.allclose(p, [float(v) for v in r[1:4]], atol=1e-6)   # the joints reach the pose
+            meas.append(",".join([r[0], str(cyc + 1), *(f"{v + 0.001 * cyc:.6f}" for v in p), *r[7:13]]))
+    m = tmp_path / "joints-measured.csv"
+    m.write_text("\n".join(meas) + "\n")
+    assert main(["iso9283", "evaluate", str(m), "--model", "er3b-c30", "--frame", "base", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    for p in ("P1", "P2", "P3", "P4", "P5"):
+        assert doc["poses"][p]["AP_mm"] == pytest.approx(0.0005 * math.sqrt(3), abs=1e-6)
+
+
+def test_evaluate_refuses_what_it_cannot_compute(tmp_path, capsys):
+    f, *_ = _measured_file(tmp_path, with_cmd=False)
+    assert main(["iso9283", "evaluate", str(f)]) == 2
+    assert "no commanded positions" in capsys.readouterr().err
+    once = tmp_path / "once.csv"
+    once.write_text("pose,x,y,z,x_cmd,y_cmd,z_cmd\nP1,1,2,3,1,2,3\nP2,4,5,6,4,5,6\n")
+    assert main(["iso9283", "evaluate", str(once), "--frame", "base"]) == 2
+    assert "measured only once" in capsys.readouterr().err

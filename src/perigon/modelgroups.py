@@ -544,3 +544,35 @@ def outlier_note(cal, names: list[str]) -> str | None:
     return (f"likely outlier(s): point {listed}, more than {OUTLIER_FACTOR:g} times the median residual "
             f"({med:.3g} mm); check them, and leave them out with --exclude {','.join(names[i] for i in bad[:5])} "
             "if they are wrong")
+
+
+def validate_model(nominal: RobotModel, model: RobotModel, points, *, tool_mm=(0.0, 0.0, 0.0), calibrated_tool_mm=None,
+                   source: str | None = None, data=None):
+    """`perigon.validate.validate` for a calibrated model that may carry parameter groups: its
+    points are evaluated at the corrected joints and, where ``data`` (TrackerData) belongs to the
+    calibration session, with that session's drift removed; the nominal model's at the recorded
+    joints. Returns (Validation, words on what was applied, or "")."""
+    from .measurements import TrackerPoints
+    from .validate import Validation, validate
+
+    table = stored_groups(model)
+    if not table:
+        return validate(nominal, model, points, tool_mm=tool_mm, calibrated_tool_mm=calibrated_tool_mm), ""
+    applied = []
+    q = corrected_joints(model, points.q, nominal=nominal, source=source)
+    if table.get("joint_terms"):
+        applied.append(f"the model's joint corrections ({table.get('model', '')})")
+    xyz = points.xyz
+    if table.get("drift") and data is not None:
+        moved, why = drift_corrected_xyz(model, data)
+        if moved is not None:
+            xyz = moved
+        applied.append(why)
+    v_nom = validate(nominal, nominal, points, tool_mm=tool_mm, calibrated_tool_mm=tool_mm)
+    v_cal = validate(nominal, model, TrackerPoints(q=q, xyz=xyz, rows=points.rows), tool_mm=tool_mm,
+                     calibrated_tool_mm=calibrated_tool_mm)
+    errors = {f: {"nominal": v_nom.errors[f]["nominal"], "calibrated": v_cal.errors[f]["calibrated"]}
+              for f in v_nom.errors}
+    tools = {"nominal": v_nom.tool_mm["nominal"], "calibrated": v_cal.tool_mm["calibrated"]}
+    return Validation(points=len(points), errors=errors, tool_mm=tools, nominal_tool_mm=v_nom.nominal_tool_mm), \
+        "; ".join(applied)

@@ -3,10 +3,14 @@ from __future__ import annotations
 
 import click
 
+from ._trackeropts import tracker_data_options
+
 
 @click.command(help="Compare MODEL (a calibrated robot TOML) and its nominal robot with laser-tracker points "
                     "TRACKER.csv (q1..q6 deg, x, y, z mm). Absolute: tracker frame = base frame. Registered: after "
-                    "a best-fit rigid registration (what relative constraints can be judged by). With --iso9283, "
+                    "a best-fit rigid registration (what relative constraints can be judged by). TRACKER.csv may "
+                    "also be a tracker export in the user's layout (any header case; points joined by name to "
+                    "--joints). With --iso9283, "
                     "also the ISO 9283 figures AP, RP (at P1..P5 of the test cube) and AD (P2->P4), position parts "
                     "in mm, from a simulated test on the true robot of a `perigon simulate` folder.")
 @click.argument("model_path", metavar="MODEL.toml", type=click.Path(dir_okay=False))
@@ -30,9 +34,10 @@ import click
               help="Offset X,Y,Z (mm, flange frame) of the point the tracker measures (its reflector) [default: "
                    "0,0,0 for the nominal model; for the calibrated model the reflector offset its tracker "
                    "calibration estimated, if any, else the same].")
+@tracker_data_options
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube_center, cycles, seed, tool,
-             as_json) -> None:
+             joints, length_unit, angle_unit, joint_columns, exclude, as_json) -> None:
     from pathlib import Path
 
     from ..calibrate import nominal_of
@@ -40,7 +45,6 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
     from ..measurements import check_tracker_against, read_tracker
     from ..model import load_robot
     from ..preflight import check_same_robot, check_tracker_fits
-    from ..validate import validate as run
     from ._common import echo_json, format_table, parse_floats
 
     model = load_robot(model_path)
@@ -50,16 +54,36 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
                          f"{model.name!r} {model.n_joints}", path=nominal or model_path)
     if nominal:
         check_same_robot(model, model_path, base, nominal)
-    points = read_tracker(tracker_path, model.n_joints)
-    check_tracker_against(points, base, tracker_path)
+    from ..trackerdata import is_plain_tracker_csv, read_tracker_data
+    from ._trackeropts import any_given, reader_kwargs
+
+    data = None
+    if any_given(joints, length_unit, angle_unit, joint_columns, exclude) or not is_plain_tracker_csv(
+            tracker_path, model.n_joints):
+        data = read_tracker_data(tracker_path, model.n_joints, joints=joints,
+                                 **reader_kwargs(length_unit, angle_unit, joint_columns, exclude))
+        points = data.points
+        from ..measurements import check_limits
+
+        check_limits(points.q, base, data.joints_source or tracker_path,
+                     data.joint_rows if data.joints_source else points.rows)
+    else:
+        points = read_tracker(tracker_path, model.n_joints)
+        check_tracker_against(points, base, tracker_path)
     check_tracker_fits(base, points, tracker_path, f"{base.name}, the nominal robot of {model_path}")
     nominal_tool = tuple(parse_floats(tool, "--tool", 3)) if tool else (0.0, 0.0, 0.0)
     cal_tool = nominal_tool
     recorded = (model.calibration or {}).get("tracker_tool_mm")
     if tool is None and isinstance(recorded, list) and len(recorded) == 3:
         cal_tool = tuple(float(v) for v in recorded)
-    summary = run(base, model, points, tool_mm=nominal_tool, calibrated_tool_mm=cal_tool).summary()
+    from ..modelgroups import validate_model
+
+    result, applied = validate_model(base, model, points, tool_mm=nominal_tool, calibrated_tool_mm=cal_tool,
+                                     source=model_path, data=data)
+    summary = result.summary()
     summary["calibrated_tool_mm"] = [float(v) for v in cal_tool]
+    if applied:
+        summary["model_groups_applied"] = applied
     test = None
     if iso:
         from ..iso9283 import simulate_test
@@ -93,6 +117,8 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
                f"({', '.join(f'{v:g}' for v in summary['nominal_tool_mm'])}) mm in the flange frame for the nominal "
                f"model, ({', '.join(f'{v:g}' for v in summary['calibrated_tool_mm'])}) mm for the calibrated)")
     click.echo(format_table(["frame", "model", "mean (mm)", "max (mm)", "rms (mm)"], rows, floatfmt="{:.4f}"))
+    if applied:
+        click.echo(f"calibrated model evaluated with {applied}")
     click.echo("read 'after base and TCP fit': what the robot achieves once its base frame is registered and its "
                "tool taught, as every robot cell does; the TCP fit found the measured point at "
                f"({', '.join(f'{v:.3f}' for v in t_nom)}) mm (nominal model) and "
@@ -113,7 +139,8 @@ def render_iso(doc: dict) -> str:
              f"flange roll/pitch/yaw ({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg; 'model' is the controller's model",
              "  " + ", ".join(f"{n} = ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f})" for n, p in doc["points_mm"].items())
              + " mm",
-             "AP = |barycentre - commanded| (7.2.1), RP = l̄ + 3 S_l (7.2.2): position parts, mm"]
+             "AP = distance from the commanded position to the barycentre of the attained ones; RP = l̄ + 3 S_l, l_j = "
+             "distance of each attained position from the barycentre: position parts, mm"]
     rows = []
     for frame, key in (("absolute", "AP_mm"), ("registered", "AP_registered_mm")):
         for m, f in models.items():
@@ -123,6 +150,6 @@ def render_iso(doc: dict) -> str:
         rows.append(["RP", "-", m] + [f["RP_mm"][n] for n in names])
     lines.append(format_table(["figure", "frame", "model"] + [f"{n} (mm)" for n in names], rows, floatfmt="{:.4f}"))
     a, b = doc["distance_pair"]
-    lines.append(f"distance accuracy AD = D̄ - D_c (7.4.2), {a} -> {b}, commanded {doc['commanded_distance_mm']:.3f} mm: "
+    lines.append(f"distance accuracy AD = D̄ - D_c (mean attained distance less the commanded one), {a} -> {b}, commanded {doc['commanded_distance_mm']:.3f} mm: "
                  + ", ".join(f"{m} {f['AD_mm']:+.4f} mm" for m, f in models.items()))
     return "\n".join(lines)

@@ -214,7 +214,7 @@ def summary_sentences(model: RobotModel, ho: HeldOut | None) -> list[str]:
                    + (f" ({len(partly)} more together with the prior)" if partly else "") + ".")
     said, todo = advice(model)
     if said:
-        out.append("Not determined by these data: " + "; ".join(said) + ". What to do: " + "; ".join(todo) + ".")
+        out.append("Not determined by these data: " + "; ".join(said) + "; what to do: " + "; ".join(todo) + ".")
     return out[:5]
 
 
