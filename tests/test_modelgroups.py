@@ -9,6 +9,7 @@ import pytest
 
 from perigon.calibrate import Session
 from perigon.constraints.groups import DRIFT, JOINT_MODEL, TrackerWithGroups
+from perigon.constraints.tracker import TrackerPositions
 from perigon.identify import Problem
 from perigon.measurements import TrackerPoints
 from perigon.model import load_robot
@@ -72,8 +73,8 @@ def test_jacobian_of_every_block_matches_finite_differences():
                                            tip_mm=TOOL), nominal, q)
     assert "c4_wrist" not in terms.names and "c2_wrist" in terms.names     # the wrist centre is on axis 4
     time = np.arange(25, dtype=float)
-    con = TrackerWithGroups(points, nominal, terms=terms, time=time, knots=np.array([0.0, 10.0, 24.0]),
-                            tool_mm=TOOL * 0.9)
+    inner = TrackerPositions(points, nominal, tool_mm=TOOL * 0.9)
+    con = TrackerWithGroups(inner, nominal, terms=terms, time=time, knots=np.array([0.0, 10.0, 24.0]))
     prob = Problem(nominal, [con], nominal.param_names())
     x = prob.x0.copy()
     rng2 = np.random.default_rng(7)
@@ -183,7 +184,7 @@ def test_groups_survive_the_model_file(tmp_path):
     cal.model.save(path)
     loaded = load_robot(path)
     con = cal.problem.constraints[0]
-    expected = con.corrected_q(cal.problem.values(cal.solution.x))
+    expected = con.corrected_q(cal.problem.state_values(cal.solution.x))
     assert np.allclose(corrected_joints(loaded, pts.q, source=str(path)), expected, atol=1e-10)
     assert loaded.calibration["model_groups"]["model"] == "geometric+compliance+harmonics"
     assert "tracker_frame" in loaded.calibration

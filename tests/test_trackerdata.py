@@ -159,7 +159,11 @@ def test_plain_tracker_csv_reads_the_same(tmp_path):
     assert d.time_axis == "row"
 
 
-def test_flags_without_a_tracker_csv_are_refused(capsys):
+def test_flags_without_a_tracker_csv_are_refused(tmp_path, capsys):
     assert main(["calibrate", "examples/real-rig", "--method", "pec", "--length-unit", "m", "--out",
-                 "/tmp/never.toml"]) == 2
-    assert "describe a tracker CSV" in capsys.readouterr().err
+                 str(tmp_path / "never.toml")]) == 2
+    assert "--length-unit applies to --method tracker" in capsys.readouterr().err
+    assert main(["calibrate", "examples/real-rig", "--method", "tracker", "--length-unit", "m", "--out",
+                 str(tmp_path / "never.toml")]) == 2
+    assert "describe a tracker CSV given as DATA" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())

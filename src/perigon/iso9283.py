@@ -454,7 +454,7 @@ def _paired(measured: Measured, ia: np.ndarray, ib: np.ndarray, a: str, b: str) 
 
 def render_evaluation(doc: dict) -> str:
     """Plain-text tables of `evaluate`."""
-    from .cli._common import format_table
+    from .textable import format_table
 
     lines = [f"ISO 9283 from {doc['file']} ({doc['units']}); commanded positions: {doc['commanded']}; frame: "
              f"{doc['frame']}"]

@@ -43,195 +43,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .groupterms import (DEFAULT_DRIFT_STEP, GROUP_OPTIONS, GROUPS, JOINT_GROUPS, NO_BASELINE, OUTLIER_FACTOR,  # noqa: F401
+                         TRACKER_DATA, JointTerms, apply_drift, drift_knots, frame_doc, gravity_from_tracker,
+                         hat_basis, joint_terms, knot_centres, model_label, outlier_note, parse_model,
+                         point_residuals, session_data, table_for_model, without_zero_terms)
 from .model import RobotModel
-
-GROUPS = ("compliance", "harmonics", "drift")
-JOINT_GROUPS = ("compliance", "harmonics")
-#: lumped weights of the compliance group: (name, frame whose origin it is at; None = the measured point)
-MASS_POINTS = (("elbow", 2), ("wrist", 4), ("tip", None))
-HARMONIC_TERMS = ("sin1", "cos1", "sin2", "cos2")
-#: typical sizes of the unknowns (solver scaling, and the identifiability test: a term is estimated when
-#: the data determine it to better than this): compliance 0.1 deg per m of lever (0.1 deg of a shoulder
-#: joint at full reach of a 1 m arm), harmonics 0.01 deg, drift 0.1 mrad and 0.1 mm
-TYPICAL_COMPLIANCE_RAD_PER_M = math.radians(0.1)
-TYPICAL_HARMONIC_RAD = math.radians(0.01)
-TYPICAL_DRIFT_RAD = 1e-4
-TYPICAL_DRIFT_MM = 0.1
-#: a compliance term whose lever stays below this (m) at every point is structurally zero (the weight
-#: lies on the joint's axis, e.g. the wrist centre on axis 4) and is left out
-ZERO_LEVER_M = 1e-6
-DEFAULT_DRIFT_STEP = 100.0
-#: a calibration point whose residual is this many times the median residual is named as a likely outlier
-OUTLIER_FACTOR = 8.0
-
-
-def parse_model(spec: str | None) -> tuple[str, ...]:
-    """``--model``: "geometric" (the default: no group), or groups joined by "+", e.g.
-    "compliance", "compliance+drift", "geometric+harmonics"."""
-    if spec is None:
-        return ()
-    parts = [p.strip().lower() for p in str(spec).split("+") if p.strip()]
-    if not parts:
-        raise InputError("--model: give geometric, or groups joined by '+' (compliance, harmonics, drift)")
-    out = []
-    for p in parts:
-        if p == "geometric":
-            continue
-        if p not in GROUPS:
-            raise InputError(f"--model: unknown group {p!r}; choose geometric, or any of {', '.join(GROUPS)} joined "
-                             "by '+' (e.g. compliance+drift)")
-        if p in out:
-            raise InputError(f"--model: {p} is named twice")
-        out.append(p)
-    return tuple(g for g in GROUPS if g in out)
-
-
-def model_label(groups) -> str:
-    return "+".join(("geometric",) + tuple(groups))
-
-
-# ---------------------------------------------------------------------- joint corrections
-
-
-@dataclass(frozen=True)
-class JointTerms:
-    """The joint-correction terms of the joint groups: dq = phi(q) @ c.
-
-    ``names``: one per term (``c2_wrist``, ``h3_sin1``); ``joint``: the joint (0-based) it
-    corrects; ``group``: "compliance" or "harmonics"; ``unit``: the file unit of its coefficient
-    ("deg/m" or "deg")."""
-
-    names: list[str]
-    joint: list[int]
-    group: list[str]
-    gravity: np.ndarray | None          # (3,) unit vector, base frame
-    tip_mm: np.ndarray                  # (3,) the measured point in the flange frame [mm]
-
-    @property
-    def size(self) -> int:
-        return len(self.names)
-
-    @property
-    def units(self) -> list[str]:
-        return ["deg/m" if g == "compliance" else "deg" for g in self.group]
-
-    def features(self, nominal: RobotModel, q: np.ndarray) -> np.ndarray:
-        """phi (N, n, p): dq_j = sum_t phi[:, j, t] c_t (c in rad per m or rad)."""
-        from .kinematics import chain_frames
-
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        big_n, n = q.shape
-        phi = np.zeros((big_n, n, self.size))
-        if not self.size:
-            return phi
-        need_lever = "compliance" in self.group
-        if need_lever:
-            f = chain_frames(nominal.convention, nominal.params, q)        # (n + 1, 3, 4, N)
-            o = np.moveaxis(f[:, :, 3, :], 2, 1)                           # (n + 1, N, 3)
-            z = np.moveaxis(f[:, :, 2, :], 2, 1)
-            flange = nominal.fk(q)
-            tip = flange[:, :3, 3] + flange[:, :3, :3] @ self.tip_mm
-            points = {name: (tip if frame is None else o[min(frame, n)]) for name, frame in MASS_POINTS}
-        # joint j (0-based) turns about z of frame j (dh) or frame j + 1 (mdh), through its origin
-        axis = 0 if nominal.convention == "dh" else 1
-        for t, (name, j, group) in enumerate(zip(self.names, self.joint, self.group)):
-            if group == "compliance":
-                where = name.split("_", 1)[1]
-                a = j + axis
-                lever = np.einsum("ni,ni->n", np.cross(points[where] - o[a], self.gravity), z[a]) / 1000.0
-                phi[:, j, t] = lever
-            else:
-                kind = name.split("_", 1)[1]
-                h = int(kind[-1])
-                phi[:, j, t] = np.sin(h * q[:, j]) if kind.startswith("sin") else np.cos(h * q[:, j])
-        return phi
-
-
-def joint_terms(nominal: RobotModel, groups, gravity=None, tip_mm=(0.0, 0.0, 0.0)) -> JointTerms:
-    """The terms of the joint groups among ``groups`` for a robot (see module docstring).
-
-    Compliance: joint j (1-based) gets a term for each weight downstream of it: the elbow for joints
-    1..2, the wrist for joints 1..4, the measured point for joints 1..n-1 (the last joint's axis
-    carries only the tool, whose lever about it is the tool's own offset: left out)."""
-    n = nominal.n_joints
-    names, joint, group = [], [], []
-    if "compliance" in groups:
-        if gravity is None:
-            raise InputError("the compliance group needs the gravity direction")
-        for j in range(n - 1):
-            for name, frame in MASS_POINTS:
-                if frame is None or j < min(frame, n):          # the weight moves with joint j
-                    names.append(f"c{j + 1}_{name}")
-                    joint.append(j)
-                    group.append("compliance")
-    if "harmonics" in groups:
-        for j in range(n):
-            for kind in HARMONIC_TERMS:
-                names.append(f"h{j + 1}_{kind}")
-                joint.append(j)
-                group.append("harmonics")
-    g = None if gravity is None else np.asarray(gravity, dtype=float) / np.linalg.norm(gravity)
-    return JointTerms(names=names, joint=joint, group=group, gravity=g, tip_mm=np.asarray(tip_mm, dtype=float))
-
-
-def without_zero_terms(terms: JointTerms, nominal: RobotModel, q: np.ndarray) -> JointTerms:
-    """The terms whose feature is not identically zero over the joint vectors q (see ZERO_LEVER_M)."""
-    phi = terms.features(nominal, q)
-    keep = [t for t in range(terms.size) if np.abs(phi[:, terms.joint[t], t]).max() > ZERO_LEVER_M]
-    return JointTerms(names=[terms.names[t] for t in keep], joint=[terms.joint[t] for t in keep],
-                      group=[terms.group[t] for t in keep], gravity=terms.gravity, tip_mm=terms.tip_mm)
-
-
-def gravity_from_tracker(rotation: np.ndarray) -> np.ndarray:
-    """Gravity (unit, base frame) for a levelled tracker whose frame maps into the base frame by
-    ``rotation`` (tracker -> base): minus the tracker's z axis."""
-    g = -np.asarray(rotation, dtype=float)[:, 2]
-    return g / np.linalg.norm(g)
-
-
-# ---------------------------------------------------------------------- drift
-
-
-def drift_knots(time: np.ndarray, step: float = DEFAULT_DRIFT_STEP) -> np.ndarray:
-    """Knots from the first to the last time, ``step`` apart (the last interval may be longer)."""
-    lo, hi = float(np.min(time)), float(np.max(time))
-    if not hi > lo:
-        return np.array([lo])
-    count = max(int(math.floor((hi - lo) / step)), 1)
-    return np.linspace(lo, hi, count + 1)
-
-
-def hat_basis(time: np.ndarray, knots: np.ndarray) -> np.ndarray:
-    """(N, K) piecewise-linear interpolation weights of times over knots (each row sums to 1;
-    times outside the knots take the end knot's value)."""
-    t = np.clip(np.asarray(time, dtype=float), knots[0], knots[-1])
-    out = np.zeros((t.size, knots.size))
-    if knots.size == 1:
-        out[:, 0] = 1.0
-        return out
-    k = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, knots.size - 2)
-    w = (t - knots[k]) / (knots[k + 1] - knots[k])
-    out[np.arange(t.size), k] = 1.0 - w
-    out[np.arange(t.size), k + 1] += w
-    return out
-
-
-def apply_drift(world: np.ndarray, basis: np.ndarray, values: np.ndarray, centres=None) -> np.ndarray:
-    """World positions (N, 3) [mm] moved by the drift: p + sum_k B_ik (w_k x (p - c_k) + d_k), with
-    (w_k [rad], d_k [mm]) = values (K, 6) and c_k (K, 3) [mm] the middle of the points each knot
-    acts on (so that a turn and a shift of the frame are not traded against each other)."""
-    values = values.reshape(-1, 6)
-    centres = np.zeros((values.shape[0], 3)) if centres is None else np.asarray(centres, dtype=float).reshape(-1, 3)
-    w, d = basis @ values[:, :3], basis @ values[:, 3:]
-    # sum_k B_ik w_k x (p - c_k) = w_i x p - sum_k B_ik (w_k x c_k)
-    return world + np.cross(w, world) - basis @ np.cross(values[:, :3], centres) + d
-
-
-def knot_centres(basis: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(K, 3) the weighted middle of the points (N, 3) each knot acts on."""
-    weight = basis.sum(axis=0)
-    return (basis.T @ points) / np.where(weight > 0, weight, 1.0)[:, None]
-
 
 # ---------------------------------------------------------------------- stored models
 
@@ -329,221 +145,55 @@ def drift_corrected_xyz(model: RobotModel, data) -> tuple[np.ndarray | None, str
     return (moved - trans) @ rot, f"drift of the calibration session removed ({axis} {t.min():g}..{t.max():g})"
 
 
-def table_for_model(jt: JointTerms | None, coef: np.ndarray | None, std: np.ndarray | None, identified,
-                    gravity_from: str, drift: dict | None, groups) -> dict:
-    """The [calibration.model_groups] table (file units)."""
-    out: dict = {"groups": list(groups), "model": model_label(groups)}
-    if jt is not None and jt.size:
-        rows = []
-        for i, name in enumerate(jt.names):
-            row = {"name": name, "group": jt.group[i], "joint": jt.joint[i] + 1, "unit": jt.units[i],
-                   "value": _r(math.degrees(coef[i])), "identified": bool(identified[i])}
-            if std is not None and math.isfinite(std[i]):
-                row["std"] = _r(math.degrees(std[i]))
-            rows.append(row)
-        out["joint_terms"] = rows
-        if jt.gravity is not None:
-            out["gravity_base"] = [_r(v) for v in jt.gravity]
-            out["gravity_from"] = gravity_from
-        out["tip_mm"] = [_r(v) for v in jt.tip_mm]
-        out["note"] = ("joint corrections dq = sum of value * feature, added to the recorded joint angles before the "
-                       "geometry: compliance features are lever arms in m (value in deg per m), harmonic features "
-                       "sin/cos of the joint angle (value in deg); see perigon.modelgroups")
-    if drift is not None:
-        out["drift"] = drift
-    return out
-
-
-def _r(v: float) -> float:
-    v = round(float(v), 12)
-    return 0.0 if v == 0.0 else v
-
 
 # ---------------------------------------------------------------------- calibration
 
 
-def _group_calibration_class():
-    from .calibrate import Calibration
-    from .constraints.groups import DRIFT, JOINT_MODEL
-
-    class GroupCalibration(Calibration):
-        """A tracker calibration with parameter groups: the groups' values are reported in
-        ``model_groups`` (file units), not among the nuisance blocks."""
-
-        def nuisance(self) -> dict[str, dict]:
-            out = super().nuisance()
-            out.pop(JOINT_MODEL, None)
-            out.pop(DRIFT, None)
-            return out
-
-    return GroupCalibration
-
-
-def calibrate_tracker(session, *, groups=(), data=None, params: str = "auto", loss: str = "linear",
+def calibrate_tracker(session, *, groups=(), data=None, params: str = "auto", loss: str | None = None,
                       threshold: float | None = None, prior: str | None = "default", workspace=None,
                       tracker_frame: str = "estimate", tool_mm=(0.0, 0.0, 0.0), tool_free: bool = True,
                       gravity=None, drift_step: float | None = None, baseline: bool = True):
-    """A laser-tracker calibration with the parameter groups ``groups`` (module docstring);
-    returns a Calibration whose model carries [calibration.model_groups] and the tracker frame.
+    """A laser-tracker calibration with the parameter groups ``groups`` through the one pipeline
+    (`perigon.calibrate.calibrate`, method ``tracker``, option ``model``). ``data``: the
+    `perigon.trackerdata.TrackerData` the session's points came from (the drift group needs its
+    times; without it the row order is the time); ``baseline``: with groups, also fit the geometric
+    model to the same data (`add_baseline`, for the report)."""
+    from .calibrate import calibrate
+    from .identify import DEFAULT_THRESHOLD
 
-    ``data``: the `perigon.trackerdata.TrackerData` the session's points came from (the drift group
-    needs its times; without it the row order is the time). ``gravity``: (3,) base-frame gravity
-    direction for the compliance group (default: the levelled tracker's -z)."""
-    from .calibrate import _finish, _noise
-    from .constraints.groups import DRIFT, JOINT_MODEL, TrackerWithGroups
-    from .constraints.tracker import kabsch
-    from .identify import (DEFAULT_THRESHOLD, Problem, default_candidates, parse_params, prior_vector, resolve_prior,
-                           select_parameters, solve)
-
-    groups = tuple(groups)
-    nominal = session.nominal
-    points = session.tracker
-    if points is None:
-        raise InputError("--method tracker needs tracker points")
-    tool0 = np.asarray(tool_mm, dtype=float)
-    frames = nominal.fk(points.q)
-    r_init, _ = kabsch(points.xyz, frames[:, :3, 3] + frames[:, :3, :3] @ tool0)
+    if data is not None:
+        session.datasets[TRACKER_DATA] = [data]
+    options = {"model": model_label(groups), "tracker_frame": tracker_frame, "tool": tuple(tool_mm),
+               "fixed": set() if tool_free else {"tool"}}
     if gravity is not None:
-        g = np.asarray(gravity, dtype=float)
-        if g.shape != (3,) or not np.all(np.isfinite(g)) or np.linalg.norm(g) == 0:
-            raise InputError("--gravity: give a non-zero direction X,Y,Z in the robot base frame")
-        g_from = "--gravity"
-    elif tracker_frame == "known":
-        g, g_from = np.array([0.0, 0.0, -1.0]), "the base frame's -z (tracker frame = base frame)"
-    else:
-        g, g_from = gravity_from_tracker(r_init), "the tracker's -z axis (a levelled tracker), in the base frame"
-    terms = None
-    if set(groups) & set(JOINT_GROUPS):
-        terms = without_zero_terms(joint_terms(nominal, groups, g / np.linalg.norm(g), tool0), nominal, points.q)
-    time = knots = None
-    axis = "row"
-    if "drift" in groups:
-        if data is not None:
-            time, axis = data.time, data.time_axis
-        else:
-            time = np.arange(len(points), dtype=float)
-        if drift_step is not None:
-            step = float(drift_step)
-        elif axis == "s":                       # about DEFAULT_DRIFT_STEP points per interval
-            step = max(float(np.ptp(time)) * DEFAULT_DRIFT_STEP / len(points), 1e-9)
-        else:
-            step = DEFAULT_DRIFT_STEP
-        knots = drift_knots(time, step)
-        if knots.size < 2:
-            raise InputError("--model drift: the points have a single acquisition time; a drift needs a session "
-                             "spread over time")
-    con = TrackerWithGroups(points, nominal, terms=terms, time=time, knots=knots,
-                            estimate_frame=tracker_frame == "estimate", tool_mm=tool0, tool_free=tool_free,
-                            noise=_noise(session))
-    kinds = {"position", "frame"} if tracker_frame == "estimate" else {"position"}
-    if tool_free:
-        kinds.add("tool")
-    mode, listed = parse_params(params, nominal)
-    candidates = listed if listed is not None else default_candidates(nominal)
-    problem = Problem(nominal, [con], candidates)
+        options["gravity"] = tuple(gravity)
+    if drift_step is not None:
+        options["drift_step"] = float(drift_step)
     threshold = DEFAULT_THRESHOLD if threshold is None else threshold
-    selection = select_parameters(problem, threshold=threshold, forced=listed, kinds=kinds)
-    prior_obj = resolve_prior(prior, nominal)
-    free = selection.kept.copy()
-    if prior_obj is not None:
-        free |= np.array([b == "robot" and n in set(candidates) for b, n in zip(problem.block_of, problem.names)])
-    solution = solve(problem, free, loss=loss, f_scale=3.0, prior_sd=prior_vector(problem, prior_obj))
-    vals = problem.values(solution.x)
-    label = model_label(groups)
-    model = nominal.with_vector(vals["robot"], name=f"{nominal.name} calibrated (tracker, {label})")
-    raw = problem.raw_residuals(solution.x)[0]
-    rms = float(np.sqrt(np.mean(raw ** 2)))
-    cls = _group_calibration_class()
-    cal = cls(method="tracker", session=session, model=model, problem=problem, selection=selection,
-              solution=solution, params_mode=params, candidates=candidates, residual_rms=rms,
-              residual_unit="mm", prior=prior_obj)
-    coef = std = None
-    drift_doc = None
-    if terms is not None:
-        o = problem.offsets[JOINT_MODEL]
-        coef = vals[JOINT_MODEL].copy()
-        std = solution.std[o:o + terms.size]
-        kept = solution.free[o:o + terms.size]
-        dropped = [n for n, k in zip(terms.names, kept) if not k]
-        if dropped:
-            cal.notes.append(f"joint terms the data do not determine (held at 0): {', '.join(dropped)}")
-    else:
-        kept = None
-    if knots is not None:
-        d = vals[DRIFT].reshape(-1, 6)
-        drift_doc = {"time_axis": axis, "knots": [_r(v) for v in knots], "centres_mm": [[_r(v) for v in c] for c in con.centres],
-                     "rotation_mrad": [[_r(v * 1e3) for v in row[:3]] for row in d],
-                     "translation_mm": [[_r(v) for v in row[3:]] for row in d],
-                     "note": ("the measured positions, once in the base frame, are turned by rotation_mrad (about the "
-                              "base axes through each knot's centres_mm) and shifted by translation_mm, interpolated linearly between "
-                              "the knots of the time axis; zero at the last knot")}
-        big = np.abs(d[:, :3]).max() * 1e3, np.abs(d[:, 3:]).max()
-        cal.notes.append(f"tracker frame drift over the session: up to {big[0]:.3g} mrad and {big[1]:.3g} mm against "
-                         f"its final placement ({knots.size} knots on the {axis} axis)")
-    cal.extra["model_groups"] = table_for_model(terms, coef, std, kept if kept is not None else [], g_from, drift_doc,
-                                                groups)
-    rot, trans = con.frame(vals[FRAME_NAME])
-    cal.extra["tracker_frame"] = frame_doc(rot, trans)
+    cal = calibrate(session, "tracker", params=params, loss=loss, threshold=threshold, prior=prior,
+                    workspace=workspace, **options)
     if groups and baseline:
-        # the geometric model fitted to the same data, so that a report can say what the groups earn
-        geo = calibrate_tracker(session, groups=(), data=data, params=params, loss=loss, threshold=threshold,
-                                prior=prior, workspace=workspace, tracker_frame=tracker_frame, tool_mm=tool_mm,
-                                tool_free=tool_free, baseline=False)
-        cal.extra["model_groups"]["baseline"] = {
-            "joints": geo.model.to_toml_dict()["joints"], "tracker_tool_mm": geo.extra["tracker_tool_mm"],
-            "residual_rms_mm": _r(geo.residual_rms),
-            "note": "the geometric model (no groups) fitted to the same data, for comparison"}
-    return _finish(cal, workspace)
+        add_baseline(cal, options, params=params, loss=loss, threshold=threshold, prior=prior, workspace=workspace)
+    return cal
 
 
-FRAME_NAME = "tracker_frame"
-
-
-def frame_doc(rot: np.ndarray, trans: np.ndarray) -> dict:
-    """The tracker -> base transform as a TOML table (rotation matrix, translation mm)."""
-    return {"rotation": [[_r(v) for v in row] for row in rot], "translation_mm": [_r(v) for v in trans],
-            "note": "base = rotation @ tracker + translation_mm (the tracker frame the calibration estimated)"}
-
-
-def record_tracker_frame(cal) -> None:
-    """Add the estimated tracker frame to a tracker calibration made by `perigon.calibrate` (so that a
-    report can give the absolute figure in it later) and rewrite its [calibration] table."""
+def add_baseline(cal, options: dict, **calibrate_kw) -> None:
+    """Fit the geometric model (no groups) to the same data as the grouped calibration ``cal`` and
+    store it in [calibration.model_groups.baseline], so that a report can say on held-out points
+    what the groups earn."""
     from dataclasses import replace
 
-    if cal.problem is None or FRAME_NAME not in cal.problem.offsets:
+    from .calibrate import calibrate
+
+    table = cal.extra.get("model_groups")
+    if not table:
         return
-    con = next((c for c in cal.problem.constraints if hasattr(c, "frame") and hasattr(c, "r0")), None)
-    if con is None:
-        return
-    rot, trans = con.frame(cal.problem.values(cal.solution.x)[FRAME_NAME])
-    cal.extra["tracker_frame"] = frame_doc(rot, trans)
+    plain = {k: v for k, v in options.items() if k not in ("model", "gravity", "drift_step")}
+    geo = calibrate(cal.session, "tracker", **calibrate_kw, **plain)
+    table["baseline"] = {"joints": geo.model.to_toml_dict()["joints"], "tracker_tool_mm": geo.extra["tracker_tool_mm"],
+                         "residual_rms_mm": round(float(geo.residual_rms), 9),
+                         "note": "the geometric model (no groups) fitted to the same data, for comparison"}
     cal.model = replace(cal.model, calibration=cal.calibration_table())
-
-
-def point_residuals(cal) -> np.ndarray:
-    """(N,) residual [mm] at each tracker point of a tracker calibration (measured minus model)."""
-    raw = cal.problem.raw_residuals(cal.solution.x)
-    for c, r in zip(cal.problem.constraints, raw):
-        if getattr(c, "name", "") == "tracker":
-            return np.linalg.norm(r.reshape(-1, 3), axis=1)
-    raise ValueError("no tracker constraint")
-
-
-def outlier_note(cal, names: list[str]) -> str | None:
-    """Words naming the calibration points whose residual is beyond OUTLIER_FACTOR times the median."""
-    try:
-        e = point_residuals(cal)
-    except ValueError:
-        return None
-    med = float(np.median(e))
-    bad = np.flatnonzero(e > OUTLIER_FACTOR * med)
-    if not bad.size or med <= 0:
-        return None
-    bad = bad[np.argsort(-e[bad])]
-    listed = ", ".join(f"{names[i]} ({e[i]:.3g} mm)" for i in bad[:5]) + (", ..." if bad.size > 5 else "")
-    return (f"likely outlier(s): point {listed}, more than {OUTLIER_FACTOR:g} times the median residual "
-            f"({med:.3g} mm); check them, and leave them out with --exclude {','.join(names[i] for i in bad[:5])} "
-            "if they are wrong")
 
 
 def validate_model(nominal: RobotModel, model: RobotModel, points, *, tool_mm=(0.0, 0.0, 0.0), calibrated_tool_mm=None,

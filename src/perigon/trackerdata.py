@@ -40,9 +40,25 @@ from pathlib import Path
 
 import numpy as np
 
+from .constraints.base import Option
 from .csvread import CsvInput, clip
 from .errors import InputError
 from .measurements import (MIN_TRACKER_POINTS, TrackerPoints, _check_duplicates, _check_spread, check_limits)
+
+#: the tracker method's options for reading a CSV in the user's layout (perigon.registry)
+READER_OPTIONS = (
+    Option("--joints", "joints", "text",
+           "A joint log joined by point name to the tracker CSV (which then needs only a point-name column and X, Y, "
+           "Z, any case): columns point (or name, id, ...) and q1..qN (or --joint-columns)."),
+    Option("--length-unit", "length_unit", "choice",
+           "Unit of the measured positions where the header does not say it.", "mm", ("mm", "m")),
+    Option("--angle-unit", "angle_unit", "choice",
+           "Unit of the joint angles where the header does not say it.", "deg", ("deg", "rad")),
+    Option("--joint-columns", "joint_columns", "text",
+           "Names of the joint columns in joint order, comma-separated (e.g. S,L,U,R,B,T) where they are not q1..qN."),
+    Option("--exclude", "exclude", "text",
+           "Point names to leave out, comma-separated (e.g. an outlier the calibration names)."),
+)
 
 NAME_COLUMNS = ("point", "name", "point_id", "pose_id", "pose", "id", "label")
 JOINT_PREFIXES = ("q", "j", "joint", "axis")
@@ -352,21 +368,28 @@ def read_tracker_data(path: str | Path, n_joints: int = 6, *, joints: str | Path
                        excluded=excluded)
 
 
-def load_tracker_session(path: str | Path, robot: str, *, joints: str | Path | None = None, **reader):
+def load_tracker_session(path: str | Path, robot: str | None, options: dict | None = None):
     """A Session for ``perigon calibrate DATA.csv --method tracker --robot R``: the nominal robot and
-    the tracker data (joint limits checked); returns (Session, TrackerData)."""
-    from .calibrate import Session
-    from .model import load_robot
+    the tracker data (joint limits checked; the `TrackerData` in ``datasets["tracker_data"]``)."""
+    from .model import builtin_names, load_robot
+    from .session import Session
 
+    options = options or {}
     path = Path(path)
-    if path.is_dir():
-        raise InputError("expected a CSV file of tracker points (a session folder is read without --robot's file "
-                         "layout; see docs/data-formats.md)", path=str(path))
+    if robot is None:
+        raise InputError("--method tracker on a CSV file needs --robot (the nominal robot)", path=str(path))
+    if options.get("tracker"):
+        raise InputError("--tracker: DATA is the tracker file already", path=str(path))
     nominal = load_robot(robot)
-    data = read_tracker_data(path, nominal.n_joints, joints=joints, **reader)
+    joints = options.get("joints")
+    data = read_tracker_data(path, nominal.n_joints, joints=joints, length_unit=options.get("length_unit"),
+                             angle_unit=options.get("angle_unit"), joint_columns=options.get("joint_columns"),
+                             exclude=options.get("exclude"))
     check_limits(data.points.q, nominal, data.joints_source or str(path),
                  data.joint_rows if data.joints_source else data.points.rows)
-    return Session(nominal=nominal, nominal_id=str(robot), tracker=data.points, source=str(path)), data
+    inputs = [path] + ([Path(joints)] if joints else []) + ([] if str(robot) in builtin_names() else [Path(robot)])
+    return Session(nominal=nominal, nominal_id=str(robot), tracker=data.points, source=str(path),
+                   datasets={"tracker_data": [data]}, inputs=inputs)
 
 
 def is_plain_tracker_csv(path: str | Path, n_joints: int = 6) -> bool:

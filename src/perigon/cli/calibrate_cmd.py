@@ -73,11 +73,13 @@ def _method_values(raw: dict) -> dict:
 @click.option("--workspace", "workspace", default=None, type=click.Path(dir_okay=False),
               help="Tracker-format CSV whose joint columns span the workspace over which the accuracy is "
                    "predicted (default: the tracker file of the calibration, else a volume in front of the robot).")
+@click.option("--report", "report_dir", default=None, type=click.Path(file_okay=False),
+              help="Also write the HTML report of the calibration into this folder (see perigon report).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a calibrated model perigon wrote "
                                             "(never one of the inputs).")
 @_with_method_options
-def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, workspace, as_json, force,
+def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, workspace, report_dir, as_json, force,
               **method_raw) -> None:
     from pathlib import Path
 
@@ -98,6 +100,10 @@ def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, wor
         check_rig_robot(session.rig, Path(data[0]) / "rig.toml", robot, session.nominal)
     inputs = list(session.inputs) + ([Path(workspace)] if workspace else [])
     claim_output_file(out, "model", inputs=inputs, force=force)
+    if report_dir is not None:
+        from ..preflight import check_output_folder
+
+        check_output_folder(report_dir, "report", None, inputs=inputs + [Path(out)], force=force)
     work = None
     if workspace:
         from ..measurements import read_tracker
@@ -106,6 +112,12 @@ def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, wor
     cal = run(session, method, params=params, loss=loss,
               threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work,
               **options)
+    if method == "tracker" and cal.extra.get("model_groups"):
+        from ..modelgroups import add_baseline
+
+        add_baseline(cal, options, params=params, loss=loss,
+                     threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work)
+    verdict = record_for_report(cal, inputs)
     cal.model.save(out)
     doc = cal.report()
     if as_json:
@@ -113,9 +125,39 @@ def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, wor
     else:
         click.echo(render(cal))
         click.echo(f"wrote {out}")
+    if verdict:
+        click.echo(f"perigon: warning: {verdict}", err=True)
+    if report_dir is not None:
+        from .report_cmd import write_report
+
+        click.echo(f"wrote {write_report(out, report_dir, model=cal.model, force=force)}", err=as_json)
     if not cal.solution.converged:
         raise SolverError(f"the solver did not converge ({cal.solution.message}); the model written to {out} "
                           "is the last iterate and is marked converged = false")
+
+
+def record_for_report(cal, inputs) -> str | None:
+    """What `perigon report` needs from the calibration, written into the model: the input files
+    (sha256) and the identification residuals; and, where the data determined no kinematic parameter
+    at all, a sentence saying so (returned, and first among the notes)."""
+    from ..report.record import enrich
+
+    verdict = identification_verdict(cal)
+    if verdict:
+        cal.notes.insert(0, verdict)
+        cal.extra["verdict"] = verdict
+    enrich(cal, inputs)
+    return verdict
+
+
+def identification_verdict(cal) -> str | None:
+    """Words for a calibration whose data determined no kinematic parameter (every one by the prior)."""
+    rows = cal.robot_rows()
+    if rows and not any(r.get("determined_by") in ("data", "data and prior") for r in rows):
+        return (f"0 of {len(rows)} kinematic parameters identified: the data determine none of them, so this model "
+                "is the nominal robot moved only within the prior; it is no calibration and should not replace the "
+                "nominal model; measure more poses spread over the workspace (and check the data)")
+    return None
 
 
 def render(cal) -> str:

@@ -147,20 +147,55 @@ def tracker_constraint(session, options) -> "TrackerPositions":
 
 
 def _load(paths, robot, options):
-    from ..session import load_tracker_folder
+    from pathlib import Path
 
+    from ..session import load_tracker_folder, one_path
+    from ..trackerdata import READER_OPTIONS, load_tracker_session
+
+    path = one_path(paths, "tracker", "folder holding tracker-calibration.csv, or a tracker CSV file")
+    if path.is_file():          # a tracker export in the user's own layout (perigon.trackerdata)
+        return load_tracker_session(path, robot, options)
+    given = [o.flag for o in READER_OPTIONS if options.get(o.dest) is not None]
+    if given:
+        from ..errors import InputError
+
+        raise InputError(f"{', '.join(given)} describe a tracker CSV given as DATA (not a folder)", path=str(Path(path)))
     return load_tracker_folder(paths, robot, options, method="tracker")
 
 
 def build(session, options) -> list:
-    """tracker: the reflector positions, tracker frame and reflector offset estimated unless told."""
-    if session.tracker is None:
-        from ..errors import InputError
+    """tracker: the reflector positions, tracker frame and reflector offset estimated unless told;
+    with ``--model`` the parameter groups beyond geometry (perigon.modelgroups)."""
+    from ..errors import InputError
+    from ..groupterms import parse_model
 
+    if session.tracker is None:
         raise InputError("--method tracker needs tracker points")
-    return [tracker_constraint(session, options)]
+    inner = tracker_constraint(session, options)
+    groups = parse_model(options.get("model"))
+    if not groups:
+        if options.get("gravity") is not None or options.get("drift_step") is not None:
+            raise InputError("--gravity and --drift-step apply to --model compliance and drift")
+        return [inner]
+    from .groups import with_groups
+
+    return [with_groups(inner, session, options, groups)]
+
+
+def _report(cal, before) -> None:
+    from .groups import report_tracker
+
+    report_tracker(cal, before)
+
+
+def _options():
+    from ..groupterms import GROUP_OPTIONS
+    from ..trackerdata import READER_OPTIONS
+
+    return (TRACKER_FILE, TRACKER_FRAME, TOOL_OPTION) + READER_OPTIONS + GROUP_OPTIONS
 
 
 METHOD = Method("tracker", "laser-tracker positions of a reflector on the flange (frame and reflector estimated)",
-                "a folder holding tracker-calibration.csv (or --tracker FILE)", _load, build,
-                options=(TRACKER_FILE, TRACKER_FRAME, TOOL_OPTION), fixable=("tool",))
+                "a folder holding tracker-calibration.csv (or --tracker FILE), or a tracker CSV file (joints and "
+                "positions, any header case; or Point,X,Y,Z joined by name to --joints) with --robot", _load, build,
+                options=_options(), fixable=("tool",), report=_report)

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures import COLORS, _plt, _png
+from .figures import COLORS
+from .figures import png as _png
+from .figures import pyplot as _plt
 
 BEFORE, AFTER = COLORS["nominal"], "#1f77b4"
 

@@ -19,12 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
 from ..measurements import TrackerPoints
 from ..model import RobotModel
 from . import _csv, calfigures, img_html, page, table_html
 
 TITLE_PREFIX = "perigon report"
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("perigon")
+    except PackageNotFoundError:          # pragma: no cover - running from a source tree without metadata
+        return "unknown"
 FRAME_WORDS = {"absolute": "absolute (nothing fitted to these points)", "registered": "after base fit",
                "registered_tool": "after base and TCP fit"}
 #: poses whose recorded joints agree within this (deg) are repeats of one commanded pose
@@ -355,7 +363,7 @@ def build(model: RobotModel, nominal: RobotModel, *, model_path: str | None = No
     prov_rows = [[e["path"], "calibration input", e.get("bytes", ""), e.get("sha256", "")] for e in recorded]
     prov_rows += [[e["path"], "report input", e["bytes"], e["sha256"]] for e in now]
     sections += ["<h2>Provenance</h2>",
-                 f"<p>perigon {html.escape(__version__)}; report written {_now()}; model calibrated "
+                 f"<p>perigon {html.escape(_version())}; report written {_now()}; model calibrated "
                  f"{html.escape(str(cal.get('date', '?')))} with perigon {html.escape(str(cal.get('perigon_version', '?')))} "
                  f"(method {html.escape(str(cal.get('method', '?')))}).</p>",
                  '<div id="inputs">' + table_html(["file", "role", "bytes", "sha256"], prov_rows) + "</div>"]

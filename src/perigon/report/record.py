@@ -52,7 +52,7 @@ def file_entries(paths, names_only: bool = False) -> list[dict]:
 
 def _values(constraint, raw: np.ndarray) -> tuple[np.ndarray, str]:
     unit = getattr(constraint, "unit", "")
-    name = getattr(constraint, "name", "")
+    name = getattr(constraint, "kind", "")
     if name == "tracker":
         return np.linalg.norm(raw.reshape(-1, 3), axis=1), "mm"
     if unit == "rad":
@@ -75,15 +75,16 @@ def residual_summaries(cal) -> list[dict]:
         if both.size == 0 or not np.all(np.isfinite(both)):
             continue
         lo, hi = float(both.min()), float(both.max())
-        if getattr(c, "name", "") == "tracker":
+        kind = getattr(c, "kind", "?")
+        if kind == "tracker":
             lo = 0.0
         if not hi > lo:
             hi = lo + 1.0
         edges = np.linspace(lo, hi, HISTOGRAM_BINS + 1)
         pct = np.linspace(0.0, 100.0, 101)
         out.append({
-            "constraint": getattr(c, "name", "?"), "unit": unit, "rows": int(va.size),
-            "what": ("length of each point's 3-D error (measured minus model)" if getattr(c, "name", "") == "tracker"
+            "constraint": kind, "unit": unit, "rows": int(va.size),
+            "what": ("length of each point's 3-D error (measured minus model)" if kind == "tracker"
                      else "residual of each row (measured minus model)"),
             "before_rms": _r(math.sqrt(float(np.mean(vb ** 2)))), "after_rms": _r(math.sqrt(float(np.mean(va ** 2)))),
             "edges": [_r(v) for v in edges],
