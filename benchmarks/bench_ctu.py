@@ -8,7 +8,7 @@ outlier the calibration names):
 * ``thirds``: the documented split of examples/ctu-motoman (every third pose in acquisition
   order held out: 195 held out, 391 calibration); also the absolute figure (the calibration's
   tracker frame and reflector) and the one after the base fit;
-* ``3-fold``: each of the three interleaved thirds held out in turn (RMS over all 586 poses);
+* ``3-fold``: each of the three interleaved thirds of the 586 poses held out in turn (RMS over all);
 * ``stable``: only poses from 114 on (after the tracker frame settled, see the README), thirds;
 * ``random``: 5 seeded random 400 / 186 splits (median and max of the held-out RMS).
 
@@ -40,21 +40,25 @@ MODELS = [(), ("compliance",), ("harmonics",), ("compliance", "harmonics"), ("dr
 
 
 def load():
+    """The robot, the whole main set (pose 13 left out), and the documented split's two files."""
     robot = load_robot(HERE / "motoman-ma1400-right.toml")
     data = read_tracker_data(HERE / "data" / "updated_leica_dataset.csv", robot.n_joints,
                              joint_columns="S1,L1,U1,R1,B1,T1", angle_unit="rad", exclude="13")
-    return robot, data
+    cal = read_tracker_data(HERE / "calibration-points.csv", joints=HERE / "joints.csv", length_unit="m",
+                            exclude="13")
+    held = read_tracker_data(HERE / "heldout-points.csv", joints=HERE / "joints.csv", length_unit="m")
+    return robot, data, cal, held
 
 
-def run(robot, data, train, test, groups):
+def run(robot, data, train, test, groups, test_data=None):
     t0 = time.perf_counter()
-    tr = data.take(train)
+    tr = data.take(train) if train is not None else data
     cal = calibrate_tracker(Session(nominal=robot, nominal_id="ctu", tracker=tr.points), groups=groups, data=tr,
                             tool_mm=TOOL, baseline=False)
     from dataclasses import replace
 
     model = replace(cal.model, calibration={**cal.model.calibration, "tracker_tool_start_mm": list(TOOL)})
-    ho = held_out(model, robot, data.take(test), tool_mm=TOOL)
+    ho = held_out(model, robot, test_data if test_data is not None else data.take(test), tool_mm=TOOL)
     return ho, cal, time.perf_counter() - t0
 
 
@@ -66,7 +70,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="the documented split only")
     args = ap.parse_args()
-    robot, data = load()
+    robot, data, cal_file, held_file = load()
     n = len(data)
     order = np.argsort(data.time, kind="stable")
     rank = np.empty(n, dtype=int)
@@ -74,11 +78,10 @@ def main() -> None:
     print(f"CTU main set: {n} poses (pose 13 left out), time axis {data.time_axis}; held-out RMS after base and TCP "
           "fit (mm) unless said otherwise")
     print()
-    test = rank % 3 == 2
-    print(f"thirds (documented split: {int((~test).sum())} calibration / {int(test.sum())} held out)")
+    print(f"thirds (the documented split, examples/ctu-motoman: {len(cal_file)} calibration / {len(held_file)} held out)")
     print(f"{'model':40s} {'absolute':>9s} {'base fit':>9s} {'base+TCP':>9s} {'fit RMS/axis':>12s} {'time (s)':>8s}")
     for groups in MODELS:
-        ho, cal, dt = run(robot, data, ~test, test, groups)
+        ho, cal, dt = run(robot, cal_file, None, None, groups, test_data=held_file)
         print(f"{label(groups):40s} {ho.rms('absolute', 'calibrated'):9.3f} {ho.rms('registered', 'calibrated'):9.3f} "
               f"{ho.rms('registered_tool', 'calibrated'):9.3f} {cal.residual_rms:12.3f} {dt:8.2f}")
     print(f"{'nominal (base and reflector fitted)':40s} {'-':>9s} {ho.rms('registered', 'nominal'):9.3f} "

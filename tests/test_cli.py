@@ -214,3 +214,16 @@ def test_probe_detects_numpy():
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0
     assert "numpy" in res.stderr.strip().splitlines()[-1]
+
+
+def test_demo_help_and_the_top_level_help_name_combined(capsys):
+    """issue 13: `demo --help` and the top-level help mention the combined method."""
+    from perigon.cli import main
+
+    assert main(["--help"]) == 0
+    top = capsys.readouterr().out
+    flat = " ".join(top.split())                      # the help wraps its lines
+    assert "demo The main job: simulate, calibrate (pec, radius, tracker, combined)" in flat
+    assert "report" in top and "iso9283" in top
+    assert main(["demo", "--help"]) == 0
+    assert "combined" in capsys.readouterr().out

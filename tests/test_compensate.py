@@ -253,3 +253,75 @@ def test_a_target_at_a_shoulder_singularity_is_named_near_singular_not_unreachab
     assert row["status"] == "near_singular"
     got = np.radians([[float(row[f"q{j}"]) for j in range(1, 7)]])
     assert np.linalg.norm(robot.fk(got)[0, :3, 3] - pose[:3]) < 1e-3
+
+
+def test_the_user_chooses_the_branch_by_seed_joints_or_a_configuration(tmp_path, capsys):
+    """issue 13: compensate picked an inverse-kinematics branch silently; the user can ask for one."""
+    from perigon.compensate import compensate, parse_configuration
+    from perigon.model import load_robot
+
+    robot = load_robot("er3b-c30")
+    q_a = np.array([[0.3, -0.5, 0.8, 0.2, -0.6, 0.1]])
+    target = robot.fk(q_a)
+    default = compensate(robot, robot, target)
+    assert np.allclose(default.q, q_a, atol=1e-6)                    # nearest the zero posture: this branch
+    flipped = compensate(robot, robot, target, configuration=parse_configuration("q5>0", 6))
+    assert flipped.status[0] == "ok" and flipped.q[0, 4] > 0
+    assert np.allclose(robot.fk(flipped.q)[0], target[0], atol=1e-6)
+    assert not np.allclose(flipped.q, q_a, atol=1e-3)                # another branch, same pose
+    seeded = compensate(robot, robot, target, seed_q=flipped.q[0] + 0.05)
+    assert np.allclose(seeded.q, flipped.q, atol=1e-6)               # the branch nearest the seed
+    none = compensate(robot, robot, target, configuration=parse_configuration("q3<0", 6))
+    assert none.status[0] == "unreachable"                            # no solution in that configuration
+    with pytest.raises(ValueError, match="configuration"):
+        parse_configuration("q9>0", 6)
+    # the command line
+    model = tmp_path / "m.toml"
+    doc = robot.to_toml_dict()
+    doc["calibration"] = {"method": "tracker", "nominal": "er3b-c30"}
+    import tomli_w
+
+    model.write_text(tomli_w.dumps(doc))
+    from perigon.poses import xyzrpy_from_pose
+
+    row = xyzrpy_from_pose(target)[0]
+    targets = tmp_path / "t.csv"
+    targets.write_text("x,y,z,roll,pitch,yaw\n" + ",".join(
+        f"{v:.9f}" for v in (*row[:3], *np.degrees(row[3:]))) + "\n")
+    out = tmp_path / "out.csv"
+    assert main(["compensate", str(model), str(targets), "--out", str(out), "--configuration", "q5>0"]) == 0
+    text = capsys.readouterr().out
+    assert "inverse kinematics branch: the solution nearest the zero posture among those with q5>0" in text
+    q5 = float(out.read_text().splitlines()[1].split(",")[11])
+    assert q5 > 0
+    assert main(["compensate", str(model), str(targets), "--out", str(out), "--force"]) == 0
+    assert "--seed-joints or --configuration choose another" in capsys.readouterr().out
+    assert main(["compensate", str(model), str(targets), "--out", str(out), "--force", "--seed-joints",
+                 ",".join(f"{v:.6f}" for v in np.degrees(flipped.q[0]))]) == 0
+    assert float(out.read_text().splitlines()[1].split(",")[11]) == pytest.approx(np.degrees(flipped.q[0, 4]), abs=1e-4)
+
+
+def test_joint_corrections_of_a_model_are_commanded(tmp_path):
+    """A model with joint groups (compliance) is at q + dq(q): compensate commands the q that gets there."""
+    from perigon.calibrate import Session
+    from perigon.model import load_robot
+    from perigon.modelgroups import calibrate_tracker, corrected_joints, joint_terms
+    from perigon.compensate import compensate
+    from perigon.sim.tracker import sample_configurations
+
+    nominal = load_robot("er3b-c30")
+    rng = np.random.default_rng(5)
+    q = sample_configurations(nominal, 80, rng)
+    terms = joint_terms(nominal, ("compliance",), gravity=(0, 0, -1.0))
+    coef = np.radians([0.3 if n == "c2_wrist" else 0.0 for n in terms.names])
+    p = nominal.fk(q + terms.features(nominal, q) @ coef)[:, :3, 3]
+    from perigon.measurements import TrackerPoints
+
+    cal = calibrate_tracker(Session(nominal=nominal, nominal_id="er3b-c30", tracker=TrackerPoints(q=q, xyz=p)),
+                            groups=("compliance",), gravity=(0, 0, -1.0), tracker_frame="known", baseline=False)
+    target = cal.model.fk(corrected_joints(cal.model, q[:3], nominal=nominal))
+    res = compensate(cal.model, nominal, target, seed_q=q[:3] + 0.01)      # one seed per target: its branch
+    assert list(res.status) == ["ok"] * 3
+    reached = cal.model.fk(corrected_joints(cal.model, res.q, nominal=nominal))
+    assert np.abs(reached[:, :3, 3] - target[:, :3, 3]).max() < 1e-6
+    assert np.abs(res.q - q[:3]).max() < 1e-6                        # the joints that were measured there

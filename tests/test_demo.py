@@ -63,6 +63,22 @@ def test_report_is_self_contained_and_every_image_decodes(demo):
     assert "theta1" in html and "not identifiable" in html.lower()
 
 
+def test_parameters_csv_has_numbers_in_its_numeric_columns(demo):
+    import csv
+
+    out, _ = demo
+    with open(out / "parameters.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    head = rows[0]
+    numeric = [i for i, h in enumerate(head) if h == "preset_error" or h.endswith(("_identified", "_std"))]
+    status = [i for i, h in enumerate(head) if h.endswith("_status")]
+    assert numeric and status
+    for r in rows[1:]:
+        for i in numeric:
+            assert r[i] == "" or float(r[i]) == float(r[i]), (head[i], r[i])      # a number, or nothing
+    assert any(r[i] == "not identifiable" for r in rows[1:] for i in status)   # the words are in their own column
+
+
 @pytest.mark.skipif(shutil.which("chromium") is None, reason="chromium not installed (the HTML test above still runs)")
 def test_report_renders_in_headless_chromium(demo, tmp_path):
     out, _ = demo

@@ -307,3 +307,27 @@ def test_two_wire_sensors_with_different_anchors_in_one_calibration(tmp_path, ca
         held = DistanceSamples(q=q, length=np.linalg.norm(true.fk(q)[:, :3, 3] - a, axis=1) - o)
         assert (residual_stats(length_residuals(model, held, *fit_anchor_offset(held, model)))["rms_mm"]
                 < 0.2 * residual_stats(length_residuals(nominal, held, *fit_anchor_offset(held, nominal)))["rms_mm"])
+
+
+def test_a_model_with_no_parameter_identified_says_so_in_words(tmp_path, capsys):
+    """issue 13: on the IRB 120 draw-wire data no parameter is determined by the data alone; the model
+    file, the printed summary and stderr say so in words instead of passing it off as a calibration."""
+    from perigon.cli import main
+    from perigon.model import load_robot
+
+    for extra in ([], ["--free-tool"]):
+        out = tmp_path / f"m{len(extra)}.toml"
+        assert main(["calibrate", "data/irb120-draw-wire/samples.csv", "--method", "distance", "--robot",
+                     "abb-irb120", "--out", str(out), *extra]) == 0
+        text = capsys.readouterr()
+        cal = load_robot(out).calibration
+        assert cal["identified"] == []
+        assert cal["verdict"].startswith("0 of 25 kinematic parameters identified")
+        assert cal["notes"][0] == cal["verdict"]
+        assert "perigon: warning: 0 of 25 kinematic parameters identified" in text.err
+        assert "it is no calibration" in text.out
+    # a calibration whose data determine parameters carries no such words
+    out = tmp_path / "pec.toml"
+    assert main(["calibrate", "examples/real-rig", "--method", "pec", "--out", str(out)]) == 0
+    assert "verdict" not in load_robot(out).calibration
+    assert "0 of" not in capsys.readouterr().err

@@ -214,3 +214,48 @@ def test_cli_bad_model_and_format(tmp_path, capsys):
     assert main(["export", "er3b-c30", "--format", "sdf"]) == 2
     assert "Traceback" not in capsys.readouterr().err
     assert not any(Path(tmp_path).iterdir())
+
+
+def test_fitted_tool_and_anchor_are_exported(tmp_path, capsys):
+    """issue 13: export kept the kinematic table only; the fitted wire anchor and attachment (and a
+    tracker's reflector) are frames of the URDF, entries of the JSON, and a note for the DH table."""
+    import json as _json
+    import xml.etree.ElementTree as ET
+
+    from perigon.cli import main
+
+    model = tmp_path / "wire.toml"
+    assert main(["calibrate", "data/irb120-draw-wire/samples.csv", "--method", "distance", "--robot", "abb-irb120",
+                 "--free-tool", "--out", str(model)]) == 0
+    capsys.readouterr()
+    from perigon.model import load_robot
+
+    cal = load_robot(model).calibration
+    assert main(["export", str(model), "--format", "urdf"]) == 0
+    urdf = ET.fromstring(capsys.readouterr().out)
+    joints = {j.get("name"): j for j in urdf.iter("joint")}
+    anchor = [float(v) for v in joints["wire_anchor_fixed"].find("origin").get("xyz").split()]
+    assert joints["wire_anchor_fixed"].find("parent").get("link") == "base_link"
+    assert anchor == pytest.approx([v / 1000 for v in cal["anchor_mm"]], abs=1e-12)
+    attach = [float(v) for v in joints["wire_attachment_fixed"].find("origin").get("xyz").split()]
+    assert joints["wire_attachment_fixed"].find("parent").get("link") == "flange"
+    assert attach == pytest.approx([v / 1000 for v in cal["tool_mm"]], abs=1e-12)
+    assert main(["export", str(model), "--format", "json"]) == 0
+    doc = _json.loads(capsys.readouterr().out)
+    assert {p["name"] for p in doc["fitted_points"]} == {"wire_anchor", "wire_attachment"}
+    assert main(["export", str(model), "--format", "dh-table"]) == 0
+    assert "wire_anchor (" in capsys.readouterr().err
+
+
+def test_reflector_of_a_tracker_calibration_is_exported(tmp_path, capsys):
+    from perigon.cli import main
+
+    sim = tmp_path / "sim"
+    assert main(["simulate", "--robot", "er3b-c30", "--errors", "random", "--seed", "3", "--sets", "2", "--out",
+                 str(sim), "--tracker-points", "30", "--tracker-tool", "20,-10,60"]) == 0
+    model = tmp_path / "t.toml"
+    assert main(["calibrate", str(sim), "--method", "tracker", "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["export", str(model), "--format", "urdf"]) == 0
+    urdf = capsys.readouterr().out
+    assert '<joint name="reflector_fixed" type="fixed">' in urdf and '<link name="reflector"/>' in urdf

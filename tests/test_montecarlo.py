@@ -157,3 +157,25 @@ def test_dask_address_nobody_listens_on_is_a_clear_error(tmp_path, capsys, monke
     err = capsys.readouterr().err
     assert code == 2 and "--dask: cannot reach the Dask scheduler" in err and "Traceback" not in err
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_writes_the_html_report_as_the_demo_does(tmp_path, capsys):
+    """issue 13: `perigon montecarlo` writes a self-contained HTML report, not only a PNG."""
+    import base64
+    import re
+
+    out = tmp_path / "mc"
+    assert main(["montecarlo", "--trials", "3", "--workers", "1", "--out", str(out), "--methods", "pec,tracker",
+                 "--sets", "3", "--tracker-points", "10", "--errors", "random"]) == 0
+    html = (out / "report.html").read_text()
+    assert html.startswith("<!DOCTYPE html>") and "<script" not in html and "http" not in html
+    summary = re.search(r'<div class="summary" id="summary"><h2>Summary</h2><p>(.*?)</p>', html).group(1)
+    assert "3 simulated sessions" in summary and "+-0.3 mm" in summary and "made the robot worse" in summary
+    images = re.findall(r'src="data:image/png;base64,([^"]+)"', html)
+    assert len(images) == 2 and all(base64.b64decode(i)[:4] == b"\x89PNG" for i in images)
+    # the table holds the summary CSV's numbers
+    summ = (out / "montecarlo-summary.csv").read_text().splitlines()
+    head = summ[0].split(",")
+    tracker = dict(zip(head, next(line for line in summ if line.startswith("tracker,")).split(",")))
+    assert f"{float(tracker['after_tool_mean_mm_median']):.4f}" in html
+    assert "report.html" in capsys.readouterr().out

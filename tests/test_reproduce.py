@@ -32,6 +32,17 @@ def test_three_experiments_with_paper_columns(reproduced):
     assert "Why perigon's numbers differ" in text
 
 
+def test_the_notes_are_printed_whole(reproduced):
+    out, text = reproduced
+    import csv
+
+    with open(out / "table1.csv", newline="") as fh:
+        notes = [(r[0], r[-1]) for r in list(csv.reader(fh))[1:] if r[-1]]
+    assert notes and max(len(n) for _, n in notes) > 60        # sentences longer than any column would hold
+    for name, note in notes:
+        assert f"{name}: {note}" in text, name
+
+
 def test_table1_marks_what_is_not_identifiable(reproduced):
     out, _ = reproduced
     table = (out / "table1.csv").read_text().splitlines()

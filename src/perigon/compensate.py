@@ -63,48 +63,90 @@ def seed_configurations(model: RobotModel, count: int, seed: int = 0) -> np.ndar
     return seeds
 
 
+def parse_configuration(spec: str | None, n_joints: int) -> list[tuple[int, int]]:
+    """``--configuration``: joint sign conditions such as "q3>0,q5<0" (the elbow and wrist branch of
+    many 6R arms), as (joint index from 0, +1 or -1)."""
+    if not spec:
+        return []
+    out = []
+    for part in (p.strip() for p in spec.split(",")):
+        if not part:
+            continue
+        for op, sign in ((">", 1), ("<", -1)):
+            if op in part:
+                name, zero = (v.strip() for v in part.split(op, 1))
+                break
+        else:
+            raise InputError(f"--configuration: {part!r} is not a condition like q3>0 or q5<0")
+        if zero not in ("0", "0.0") or not name.startswith("q") or not name[1:].isdigit() \
+                or not 1 <= int(name[1:]) <= n_joints:
+            raise InputError(f"--configuration: {part!r}: give conditions qJ>0 or qJ<0 with J from 1 to {n_joints}")
+        out.append((int(name[1:]) - 1, sign))
+    return out
+
+
 def compensate(calibrated: RobotModel, nominal: RobotModel, targets: np.ndarray, *,
-               n_seeds: int = 8, seed: int = 0) -> Compensation:
+               n_seeds: int = 8, seed: int = 0, seed_q: np.ndarray | None = None,
+               configuration: list[tuple[int, int]] | None = None) -> Compensation:
     """Joint angles reaching ``targets`` (N, 4, 4) [mm] with the calibrated model, and the poses to
     command to a controller that knows only the nominal model.
 
-    Seeding: the nominal inverse kinematics is solved from ``n_seeds`` starting postures
-    (`seed_configurations`); of the solutions found, the one closest (joint-space Euclidean
-    distance) to the zero posture is kept, so that the same target always gets the same branch.
-    The calibrated inverse kinematics starts from it (it differs from the nominal solution by the
-    small calibration correction); targets the nominal model cannot reach start from the zero
-    posture and random restarts. Joint limits are the calibrated model's.
+    Seeding (the inverse kinematics branch): the nominal inverse kinematics is solved from
+    ``n_seeds`` starting postures (`seed_configurations`); of the solutions found, the one closest
+    (joint-space Euclidean distance) to the zero posture is kept, so that the same target always
+    gets the same branch. ``seed_q`` ((n,) or (N, n) [rad]): the user's own start, joints near the
+    wanted branch: the solution closest to it is kept (it is also one of the starts).
+    ``configuration``: sign conditions on joints (`parse_configuration`): only solutions meeting
+    them are kept (more starts are tried); a target with none is unreachable in that
+    configuration. The calibrated inverse kinematics starts from the kept solution (it differs from
+    the nominal solution by the small calibration correction); targets the nominal model cannot
+    reach start from the reference posture and random restarts. Joint limits are the calibrated
+    model's.
     """
     if nominal.n_joints != calibrated.n_joints:
         raise InputError(f"the nominal robot {nominal.name!r} has {nominal.n_joints} joints, "
                          f"the calibrated model {calibrated.name!r} {calibrated.n_joints}")
     targets = np.asarray(targets, dtype=float)
     big_n, n = targets.shape[0], calibrated.n_joints
-    seeds = seed_configurations(calibrated, n_seeds, seed)
-    k = seeds.shape[0]
-
-    # nominal IK from every seed at once: pose i, seed s -> row s * N + i
-    nom = nominal.ik(np.tile(targets, (k, 1, 1)), np.repeat(seeds, big_n, axis=0),
-                     restarts=0, seed=seed)
+    configuration = configuration or []
+    seeds = seed_configurations(calibrated, n_seeds * (3 if configuration else 1), seed)
+    if seed_q is not None:
+        ref = np.broadcast_to(np.asarray(seed_q, dtype=float).reshape(-1, n), (big_n, n)).copy()
+    else:
+        ref = np.broadcast_to(seeds[0], (big_n, n)).copy()
+    k = seeds.shape[0] + 1
+    # nominal IK from every start at once (the reference first): pose i, start s -> row s * N + i
+    starts = np.concatenate((ref, np.repeat(seeds, big_n, axis=0)))
+    nom = nominal.ik(np.tile(targets, (k, 1, 1)), starts, restarts=0, seed=seed)
     # nominal.ik uses the nominal limits; keep only solutions the calibrated limits allow too
     found = (nom.success & calibrated.within_limits(nom.q)).reshape(k, big_n)
     q_nom = nom.q.reshape(k, big_n, n)
-    dist = np.linalg.norm(q_nom - seeds[0], axis=2)
+    for j, sign in configuration:
+        found &= np.sign(q_nom[:, :, j]) == sign
+    dist = np.linalg.norm(q_nom - ref[None], axis=2)
     dist[~found] = np.inf
     best = np.argmin(dist, axis=0)
-    start = np.where(found.any(axis=0)[:, None], q_nom[best, np.arange(big_n)], seeds[0])
+    start = np.where(found.any(axis=0)[:, None], q_nom[best, np.arange(big_n)], ref)
 
-    cal = calibrated.ik(targets, start, seed=seed)
+    cal = calibrated.ik(targets, start, seed=seed, restarts=0) if configuration else calibrated.ik(targets, start, seed=seed)
     # at a singularity the damped solver converges slowly and may stop just short of its (very tight)
     # tolerance: such a target is reached, at a singular configuration, not unreachable
     reached = cal.success | (cal.near_singular & (cal.position_error_mm < REACHED_AT_SINGULARITY_MM)
                              & (cal.rotation_error_rad < REACHED_AT_SINGULARITY_RAD)
                              & calibrated.within_limits(cal.q))
+    for j, sign in configuration:          # the calibrated solution must stay in the asked configuration
+        reached &= np.sign(cal.q[:, j]) == sign
     status = np.where(reached, np.where(cal.near_singular, "near_singular", "ok"), "unreachable")
-    q = np.where(reached[:, None], cal.q, np.nan)
+    q_cmd = cal.q
+    from .modelgroups import commanded_joints, stored_groups
+
+    if stored_groups(calibrated).get("joint_terms"):
+        # a model with joint corrections reaches the target at q + dq(q): command the q that gets there
+        q_cmd = commanded_joints(calibrated, cal.q, nominal)
+    q = np.where(reached[:, None], q_cmd, np.nan)
     command = np.full((big_n, 4, 4), np.nan)
     if reached.any():
-        command[reached] = nominal.fk(cal.q[reached])
+        command[reached] = nominal.fk(q_cmd[reached])
     return Compensation(q=q, command=command, status=status.astype(object),
                         position_error_mm=cal.position_error_mm,
                         rotation_error_rad=cal.rotation_error_rad, singular=np.asarray(cal.near_singular))

@@ -100,6 +100,61 @@ def _fmt(x: float, places: int = 12) -> str:
     return repr(_num(x, places))
 
 
+# ---------------------------------------------------------------------- fitted points
+
+
+def fitted_points(model: RobotModel) -> list[dict[str, Any]]:
+    """Points a calibration fitted beside the kinematic table, as fixed frames of a URDF: the measured
+    point on the flange (the tracker's reflector, the draw wire's attachment, the touch probe's stylus:
+    parent ``flange``) and fixed points in the cell (a draw wire's anchor: parent ``base_link``). Each
+    is {name, parent, xyz_mm, what}; none for a model without them."""
+    cal = model.calibration or {}
+    out: list[dict[str, Any]] = []
+
+    def xyz(v) -> list[float] | None:
+        if isinstance(v, list) and len(v) == 3 and all(isinstance(x, (int, float)) for x in v):
+            return [float(x) for x in v]
+        return None
+
+    tool = xyz(cal.get("tracker_tool_mm"))
+    if tool is not None:
+        out.append({"name": "reflector", "parent": "flange", "xyz_mm": tool,
+                    "what": "the laser tracker's reflector, as the calibration estimated it"})
+    if cal.get("method") == "distance":
+        sensors = cal.get("sensors") if isinstance(cal.get("sensors"), list) else None
+        entries = sensors or [{"anchor_mm": cal.get("anchor_mm"), "tool_mm": cal.get("tool_mm")}]
+        for i, e in enumerate(entries):
+            suffix = "" if len(entries) == 1 else f"_{i + 1}"
+            a, t = xyz(e.get("anchor_mm")), xyz(e.get("tool_mm"))
+            if a is not None:
+                out.append({"name": f"wire_anchor{suffix}", "parent": "base_link", "xyz_mm": a,
+                            "what": "where the draw wire leaves its housing (fitted), base frame"})
+            if t is not None and any(t):
+                out.append({"name": f"wire_attachment{suffix}", "parent": "flange", "xyz_mm": t,
+                            "what": "where the draw wire is attached (fitted), flange frame"})
+    stylus = (cal.get("nuisance") or {}).get("stylus")
+    if isinstance(stylus, dict) and all(f"stylus_{c}_mm" in stylus for c in "xyz"):
+        out.append({"name": "stylus", "parent": "flange", "xyz_mm": [float(stylus[f"stylus_{c}_mm"]) for c in "xyz"],
+                    "what": "the touch probe's stylus ball centre (fitted), flange frame"})
+    return out
+
+
+def not_exported(model: RobotModel, fmt: str) -> list[str]:
+    """What a format cannot carry of a calibrated model, in words (for a note on stderr)."""
+    notes = []
+    points = fitted_points(model)
+    if points and fmt == "dh-table":
+        notes.append("a DH table holds the joints only; the fitted " + ", ".join(
+            f"{p['name']} ({', '.join(f'{v:.3f}' for v in p['xyz_mm'])}) mm in the {p['parent']} frame"
+            for p in points) + " are in --format urdf (as fixed frames) and json (fitted_points)")
+    groups = (model.calibration or {}).get("model_groups") or {}
+    if groups.get("joint_terms") and fmt in ("urdf", "dh-table"):
+        notes.append(f"the model's joint corrections ({groups.get('model', '')}: compliance or harmonics, "
+                     "[calibration.model_groups]) cannot be written into a " + ("URDF" if fmt == "urdf" else "DH table")
+                     + ": a tool using this export gets the geometry only; --format json keeps them")
+    return notes
+
+
 # ---------------------------------------------------------------------- URDF
 
 
@@ -126,6 +181,12 @@ def to_urdf(model: RobotModel) -> str:
         lines.append(f'  <link name="{links[j + 1]}"/>')
     lines += _urdf_joint("flange_fixed", links[n], "flange", origins[n], None)
     lines.append('  <link name="flange"/>')
+    for p in fitted_points(model):
+        origin = np.eye(4)
+        origin[:3, 3] = p["xyz_mm"]
+        lines.append(f"  <!-- {p['what']} -->")
+        lines += _urdf_joint(f"{p['name']}_fixed", p["parent"], p["name"], origin, None)
+        lines.append(f'  <link name="{p["name"]}"/>')
     lines.append("</robot>")
     return "\n".join(lines) + "\n"
 
@@ -189,6 +250,7 @@ def to_json(model: RobotModel) -> str:
         "convention_formula": CONVENTION_FORMULAS[model.convention],
         "units": {"length": "mm", "angle": "deg"},
         "joints": _joint_rows(model),
+        "fitted_points": fitted_points(model),
         "calibration": model.calibration,
     }
     if model.description:

@@ -75,6 +75,21 @@ def corrected_joints(model: RobotModel, q: np.ndarray, nominal: RobotModel | Non
     return np.atleast_2d(np.asarray(q, dtype=float)) + phi @ coef
 
 
+def commanded_joints(model: RobotModel, q_target: np.ndarray, nominal: RobotModel, iterations: int = 20) -> np.ndarray:
+    """The joint angles q (N, n) [rad] to command so that a model with joint corrections is at
+    ``q_target`` (its geometry's joints): q + dq(q) = q_target, by fixed-point iteration (dq changes
+    by far less than q, so each step gains orders of magnitude)."""
+    q_target = np.atleast_2d(np.asarray(q_target, dtype=float))
+    q = q_target.copy()
+    for _ in range(iterations):
+        new = q_target - (corrected_joints(model, q, nominal=nominal) - q)
+        done = np.nanmax(np.abs(new - q)) < 1e-13 if np.isfinite(new).any() else True
+        q = new
+        if done:
+            break
+    return q
+
+
 def terms_from_table(table: dict, source: str | None = None) -> tuple[JointTerms, np.ndarray]:
     """(JointTerms, coefficients in rad per m or rad) from a model's [calibration.model_groups]."""
     where = f"{source} [calibration.model_groups]" if source else "[calibration.model_groups]"

@@ -151,13 +151,16 @@ def record_for_report(cal, inputs) -> str | None:
 
 
 def identification_verdict(cal) -> str | None:
-    """Words for a calibration whose data determined no kinematic parameter (every one by the prior)."""
+    """Words for a calibration whose data determined no kinematic parameter on their own (each is
+    determined by the prior, or by the data and the prior together)."""
     rows = cal.robot_rows()
-    if rows and not any(r.get("determined_by") in ("data", "data and prior") for r in rows):
-        return (f"0 of {len(rows)} kinematic parameters identified: the data determine none of them, so this model "
-                "is the nominal robot moved only within the prior; it is no calibration and should not replace the "
-                "nominal model; measure more poses spread over the workspace (and check the data)")
-    return None
+    if not rows or any(r.get("determined_by") == "data" for r in rows):
+        return None
+    partly = [r["name"] for r in rows if r.get("determined_by") == "data and prior"]
+    also = (f" ({', '.join(partly)} only partly, together with the prior)" if partly else "")
+    return (f"0 of {len(rows)} kinematic parameters identified{also}: the data determine none of them on their own, "
+            "so this model is the nominal robot moved only within the prior; it is no calibration and should not "
+            "replace the nominal model; measure more poses spread over the workspace (and check the data)")
 
 
 def render(cal) -> str:

@@ -34,9 +34,16 @@ Exit status 0 when every target is reached (near_singular rows are warned about 
 @click.option("--nominal", "nominal_spec", metavar="ROBOT",
               help="The nominal robot the controller knows (built-in name or robot TOML). "
                    "Default: the model's [calibration].nominal.")
+@click.option("--seed-joints", "seed_joints", default=None,
+              help="Joint angles Q1,...,QN (deg) near the inverse-kinematics branch you want: every target gets "
+                   "the solution closest to them [default: the one closest to the zero posture].")
+@click.option("--configuration", "configuration", default=None,
+              help="Sign conditions on joints that every solution must meet, e.g. q3>0,q5<0 (the elbow and wrist "
+                   "branch of many 6-axis arms); a target with no such solution is unreachable.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a table perigon compensate wrote "
                                             "(never one of the inputs).")
-def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None, force: bool) -> None:
+def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None, seed_joints: str | None,
+               configuration: str | None, force: bool) -> None:
     import numpy as np
 
     from ..compensate import compensate as run, format_result_csv, nominal_for, read_targets_with_rows
@@ -50,8 +57,13 @@ def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str |
     nominal = nominal_for(model, model_path, nominal_spec)
     rows, lines = read_targets_with_rows(targets_path)
     claim_output_file(out, "compensation", inputs=[model_path, targets_path, nominal_spec], force=force)
+    from ..compensate import parse_configuration
+    from ._common import parse_floats
+
+    seed_q = np.radians(parse_floats(seed_joints, "--seed-joints", model.n_joints)) if seed_joints else None
+    config = parse_configuration(configuration, model.n_joints)
     targets = pose_from_xyzrpy(np.column_stack((rows[:, :3], np.radians(rows[:, 3:]))))
-    result = run(model, nominal, targets)
+    result = run(model, nominal, targets, seed_q=seed_q, configuration=config)
     atomic_write_text(out, format_result_csv(rows, result))
 
     for i, status in enumerate(result.status):
@@ -67,9 +79,13 @@ def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str |
             click.echo(f"perigon: warning: {targets_path}, row {lines[i]}: reached, but near a "
                        "singularity (joint angles ill-conditioned)", err=True)
     counts = {s: int(np.sum(result.status == s)) for s in ("ok", "near_singular", "unreachable")}
+    branch = ("the solution nearest --seed-joints" if seed_joints else "the solution nearest the zero posture")
+    if configuration:
+        branch += f" among those with {configuration}"
+    branch += "" if seed_joints or configuration else " (--seed-joints or --configuration choose another)"
     click.echo(f"wrote {out}: {len(rows)} targets, {counts['ok']} ok, "
                f"{counts['near_singular']} near_singular, {counts['unreachable']} unreachable "
-               f"(calibrated {model.name}, nominal {nominal.name})")
+               f"(calibrated {model.name}, nominal {nominal.name}); inverse kinematics branch: {branch}")
     if counts["unreachable"]:
         rows_bad = [str(lines[i]) for i, s in enumerate(result.status) if s == "unreachable"]
         raise SolverError(f"{counts['unreachable']} of {len(rows)} targets unreachable (rows "

@@ -23,7 +23,7 @@ FORMAT_HELP = {
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a file perigon export wrote in this "
                                             "format (never the model itself).")
 def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
-    from ..export import CONVENTION_FORMULAS, export as export_text
+    from ..export import CONVENTION_FORMULAS, export as export_text, not_exported
     from ..fileio import atomic_write_text
     from ..model import load_robot
     from ..preflight import claim_output_file
@@ -36,6 +36,8 @@ def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
         # a bare table does not say which convention its rows follow; the reader must know
         click.echo(f"perigon: note: rows follow the {model.convention} convention: "
                    f"{CONVENTION_FORMULAS[model.convention]}", err=True)
+    for note in not_exported(model, fmt):
+        click.echo(f"perigon: note: {note}", err=True)
     if out is None:
         click.echo(text, nl=False)
     else:

@@ -7,8 +7,8 @@ import click
 @click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool (or on a Dask "
                     "cluster, --dask) and report, per method, the median and 95th percentile of the validation "
                     "error at held-out tracker points (mm), after fitting the base frame and the TCP (the figure "
-                    "to read) and after fitting the base frame alone. Writes DIR/montecarlo.csv, "
-                    "montecarlo-summary.csv and montecarlo.png.")
+                    "to read) and after fitting the base frame alone. Writes DIR/report.html (the HTML report, as perigon "
+                    "demo writes), montecarlo.csv, montecarlo-summary.csv and montecarlo.png.")
 @click.option("--trials", type=click.IntRange(1, 1_000_000), required=True, help="Number of trials (seeds).")
 @click.option("--workers", type=click.IntRange(1, 256), default=None, help="Worker processes (default: CPU count).")
 @click.option("--out", "out", default="perigon-montecarlo", show_default=True, type=click.Path(file_okay=False),
@@ -79,8 +79,12 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
             raise InputError(f"--dask: {exc}") from None
     elapsed = time.perf_counter() - t0
     summ = summary(rows, names)
-    files = {"montecarlo.csv": to_csv(rows), "montecarlo-summary.csv": summary_csv(summ),
-             "montecarlo.png": figure(rows, names)}
+    from ..report.montecarlo import build as build_report
+
+    box = figure(rows, names)
+    files = {"montecarlo.csv": to_csv(rows), "montecarlo-summary.csv": summary_csv(summ), "montecarlo.png": box,
+             "report.html": build_report(rows, summ, names, errors=errors, trials=trials, seed=seed, sets=sets,
+                                         tracker_points=tracker_points, box_png=box, elapsed_s=elapsed, where=where)}
     check_output_folder(out, "montecarlo", files, force=force)
     write_report_folder(out, files)
     table = [[e["method"], e["trials"], e["before_tool_mean_mm_median"], e["after_tool_mean_mm_median"],
@@ -92,4 +96,4 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
     click.echo(format_table(["method", "trials", "before mean", "after mean (median)", "after mean (p95)",
                              "after max (median)", "after max (p95)", "reduction % (median)",
                              "after mean, base fit (median)"], table, floatfmt="{:.4f}"))
-    click.echo(f"wrote {out}/montecarlo.csv, montecarlo-summary.csv, montecarlo.png")
+    click.echo(f"wrote {out}/report.html, montecarlo.csv, montecarlo-summary.csv, montecarlo.png")

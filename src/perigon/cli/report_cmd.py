@@ -44,48 +44,8 @@ def report(model_path, out, tracker_path, joints, length_unit, angle_unit, joint
     click.echo(f"wrote {path}")
 
 
-def write_report(model_path, out, *, tracker_path=None, joints=None, tool_mm=None, iso_path=None, nominal_spec=None,
-                 force=False, reader=None, model=None, say=None) -> str:
-    """Read everything, check the output, build and write the report folder; returns report.html's path.
-    ``model``: the calibrated model if already in memory (``model_path`` is then its file)."""
-    from pathlib import Path
+def write_report(model_path, out, **kw) -> str:
+    """`perigon.report.calibration.write` (kept here for the calibrate command)."""
+    from ..report.calibration import write
 
-    from ..calibrate import nominal_of
-    from ..errors import InputError
-    from ..model import load_robot
-    from ..preflight import check_output_folder, claim_output_folder, check_same_robot
-    from ..report import write_report_folder
-    from ..report.calibration import build
-
-    inputs = [model_path, tracker_path, joints, iso_path]
-    claim_output_folder(out, "report", None, inputs=inputs, force=force)
-    model = model if model is not None else load_robot(model_path)
-    if not (model.calibration or {}).get("method"):
-        raise InputError("not a calibrated model (no [calibration] table): perigon report needs the output of "
-                         "perigon calibrate", path=str(model_path))
-    base = load_robot(nominal_spec) if nominal_spec else nominal_of(model, source=model_path)
-    if nominal_spec:
-        check_same_robot(model, model_path, base, nominal_spec)
-    data = None
-    if tracker_path is not None:
-        from ..measurements import check_limits
-        from ..trackerdata import read_tracker_data
-
-        data = read_tracker_data(tracker_path, model.n_joints, joints=joints, **(reader or {}))
-        check_limits(data.points.q, base, data.joints_source or str(tracker_path),
-                     data.joint_rows if data.joints_source else data.points.rows)
-    iso_doc = None
-    if iso_path is not None:
-        from ..iso9283 import evaluate, read_measured
-
-        iso_doc = evaluate(read_measured(iso_path, model.n_joints, **{k: v for k, v in (reader or {}).items()
-                                                                      if k in ("length_unit", "angle_unit",
-                                                                               "joint_columns")}),
-                           model=model, nominal=base, model_source=str(model_path))
-    if say:
-        say("writing the report")
-    files = build(model, base, model_path=str(model_path), tracker=data, tool_mm=tool_mm,
-                  inputs=[p for p in (tracker_path, joints, iso_path) if p], iso_doc=iso_doc)
-    check_output_folder(out, "report", files, inputs=inputs, force=force)
-    write_report_folder(out, files)
-    return str(Path(out) / "report.html")
+    return write(model_path, out, **kw)

@@ -72,6 +72,33 @@ def parameter_table(result: DemoResult) -> tuple[list[str], list[list]]:
     return headers, rows
 
 
+def parameter_csv(result: DemoResult) -> str:
+    """parameters.csv: numbers in the numeric columns only (empty where a method could not identify
+    a parameter), and each method's status of the parameter in a column of its own."""
+    preset = preset_errors(result.simulation)
+    names = []
+    for res in result.results.values():
+        for r in res.calibration.robot_rows():
+            if r["name"] not in names:
+                names.append(r["name"])
+    headers = ["parameter", "unit", "preset_error"]
+    for m in result.results:
+        headers += [f"{m}_identified", f"{m}_std", f"{m}_status"]
+    rows = []
+    for n in names:
+        row = [n, "mm" if RobotModel.is_length(n) else "deg", preset.get(n, 0.0)]
+        for res in result.results.values():
+            r = {x["name"]: x for x in res.calibration.robot_rows()}.get(n)
+            if r is None:
+                row += ["", "", "not a candidate"]
+            elif r["status"] == "unidentifiable":
+                row += ["", "", "not identifiable"]
+            else:
+                row += [r["delta"], "" if r["std"] is None else r["std"], r["status"]]
+        rows.append(row)
+    return _csv(headers, rows)
+
+
 def build(result: DemoResult) -> dict[str, bytes | str]:
     """Every file of the demo report folder: report.html, figures (PNG) and tables (CSV)."""
     headers, rows = demo_rows_text(result)
@@ -145,7 +172,7 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
                                  "parameters_identified", "absolute_before_mean_mm", "absolute_after_mean_mm",
                                  "registered_tool_before_mean_mm", "registered_tool_after_mean_mm"],
                                 summary_rows)
-    files["parameters.csv"] = _csv([h.replace(" ", "_") for h in p_headers], p_rows)
+    files["parameters.csv"] = parameter_csv(result)
     point_rows = []
     for m, res in result.results.items():
         e = res.validation.errors

@@ -109,8 +109,10 @@ def text(rep: Reproduction) -> str:
 
     out = ["A. Parameter identification (paper Table 1), perigon pec on the simulated ER3B-C30"]
     h, r = table_a(rep)
-    out.append(format_table(h[:-1] + ["note"], [row[:-1] + [row[-1][:60] + ("..." if len(row[-1]) > 60 else "")]
-                                                 for row in r]))
+    # the notes are whole sentences: printed in full under the table (a column would cut them)
+    out.append(format_table(h[:-1] + ["note"], [row[:-1] + [f"({i})" if row[-1] else ""]
+                                                 for i, row in enumerate(r, start=1)]))
+    out += [f"  ({i}) {row[0]}: {row[-1]}" for i, row in enumerate(r, start=1) if row[-1]]
     out.append("")
     out.append("B. Calibration compensation, 50 validation points (paper IV-B)")
     h, r = table_b(rep)

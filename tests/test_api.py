@@ -1,0 +1,47 @@
+"""The documented Python API (docs/api.md): the exports, and examples/api_tour.py run end to end."""
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import perigon
+
+TOUR = Path(__file__).resolve().parent.parent / "examples" / "api_tour.py"
+
+
+def test_the_exports_a_notebook_needs():
+    import perigon.calibrate  # noqa: F401  (the modules of the same words do not hide the functions)
+    import perigon.report  # noqa: F401
+    import perigon.validate  # noqa: F401
+
+    for name in ("load_session", "simulate", "plan_session", "calibrate_session", "validate_model", "write_report",
+                 "load_robot", "load_tracker"):
+        assert name in perigon.__all__ and callable(getattr(perigon, name)), name
+    assert perigon.load_robot("er3b-c30").n_joints == 6
+    # imported on first use: `import perigon` (the command line's first import) loads no NumPy
+    code = "import sys, perigon; print('numpy' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+
+
+def test_api_tour_runs_simulate_plan_calibrate_validate_report(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("api_tour", TOUR)
+    tour = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tour)
+    result = tour.main(tmp_path)
+    out = capsys.readouterr().out
+    for step in ("plan:", "simulate:", "calibrate:", "validate:", "report:"):
+        assert step in out
+    assert result["after_mm"] < 0.5 * result["before_mm"]        # a planned session corrects a random robot
+    html = Path(result["report"]).read_text()
+    assert '<div class="summary" id="summary">' in html and "Held-out tracker points" in html
+    assert (tmp_path / "report" / "model.toml").exists()
+    model = perigon.load_robot(tmp_path / "report" / "model.toml")
+    assert model.calibration["method"] == "combined" and model.calibration["inputs"]
+
+
+def test_validate_and_load_tracker_on_real_data():
+    data = perigon.load_tracker("examples/ctu-motoman/heldout-points.csv", joints="examples/ctu-motoman/joints.csv",
+                                length_unit="m")
+    assert len(data) == 195 and data.time_axis == "pose number"
