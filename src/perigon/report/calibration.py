@@ -214,6 +214,17 @@ def summary_sentences(model: RobotModel, ho: HeldOut | None) -> list[str]:
         else:
             out.append("No held-out points were given and the model records no predicted accuracy: validate it on "
                        "laser-tracker points before trusting it.")
+        fitted = [r for r in cal.get("residuals", []) if isinstance(r, dict) and r.get("unit") == "mm"
+                  and r.get("constraint") in ("tracker", "distance", "sphere")]
+        if fitted:
+            r = fitted[0]
+            if pred and r["after_rms"] > 2.0 * float(pred.get("after_tool_mm", 0.0)):
+                out.append(f"But the calibration data themselves are fitted only to {r['after_rms']:.3f} mm RMS "
+                           f"({r['constraint']} residuals, from {r['before_rms']:.3f} mm with the nominal model): the "
+                           "model misses something the prediction does not know of, so expect errors nearer that.")
+            else:
+                out.append(f"The calibration data themselves are fitted to {r['after_rms']:.3f} mm RMS ({r['constraint']} "
+                           f"residuals, from {r['before_rms']:.3f} mm with the nominal model).")
     if total and not identified and not partly:
         out.append(f"The data determined none of the {total} kinematic parameters: this model is the nominal robot, "
                    "moved only as far as the prior allows, and is no calibration; measure more, better spread poses.")
