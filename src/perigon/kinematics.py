@@ -557,6 +557,38 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
         return _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
                             max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
                             seed=seed, singular_tol=singular_tol)
+    return _inverse_batch(lambda qq: forward(convention, params, qq),
+                          lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
+                          tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
+                          restarts=restarts, seed=seed, singular_tol=singular_tol)
+
+
+def inverse_generic(forward_fn, jacobian_fn, n: int, target: np.ndarray, q0: np.ndarray,
+                    limits: np.ndarray | None = None, *, tol_mm: float = 1e-7, tol_rad: float = 1e-10,
+                    max_iter: int = 60, length_scale_mm: float = 200.0, restarts: int = 3,
+                    seed: int = 0, singular_tol: float = 1e-4) -> IKResult:
+    """`inverse` for any serial model given as functions: ``forward_fn(q)`` (N, 4, 4) [mm] and
+    ``jacobian_fn(q)`` (N, 6, n), the geometric joint Jacobian (a URDF-born model); the same damped
+    least squares, steps, restarts and random draws as `inverse`'s batch iteration, for any N."""
+    target = np.asarray(target, dtype=float)
+    if target.ndim == 2:
+        target = target[None]
+    big_n = target.shape[0]
+    q = np.array(np.broadcast_to(np.asarray(q0, dtype=float), (big_n, n)))
+    lo = hi = None
+    if limits is not None:
+        lo, hi = np.asarray(limits, dtype=float).T
+        q = np.clip(q, lo, hi)
+    return _inverse_batch(forward_fn, jacobian_fn, target, q, lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
+                          max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts, seed=seed,
+                          singular_tol=singular_tol)
+
+
+def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, lo, hi, *, tol_mm: float,
+                   tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
+                   singular_tol: float) -> IKResult:
+    """The batch damped least squares of `inverse` (targets (N, 4, 4), starts q (N, n) inside lo, hi)."""
+    big_n, n = q.shape
     rng = np.random.default_rng(seed)
     sample_lo, sample_hi = _restart_range(lo, hi, n)
     total_iter = 0
@@ -564,14 +596,14 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     def solve(q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, int]:
         lam = np.full(idx.size, 1e-2)
         tgt = target[idx]
-        err, e_p, e_r = _pose_error(convention, params, tgt, q, length_scale_mm)
+        err, e_p, e_r = _pose_error_fn(forward_fn, tgt, q, length_scale_mm)
         cost = np.einsum("ij,ij->i", err, err)
         it = 0
         for it in range(1, max_iter + 1):
             done = (e_p < tol_mm) & (e_r < tol_rad)
             if done.all():
                 break
-            jac = joint_jacobian(convention, params, q)
+            jac = jacobian_fn(q)
             jac[:, 3:] *= length_scale_mm
             jjt = jac @ np.swapaxes(jac, 1, 2)
             # damping lam^2, and never below 1e-12 of the largest diagonal entry: at an exact
@@ -585,7 +617,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
             q_new = q + np.where(done[:, None], 0.0, step)
             if lo is not None:
                 q_new = np.clip(q_new, lo, hi)
-            err_n, e_p_n, e_r_n = _pose_error(convention, params, tgt, q_new, length_scale_mm)
+            err_n, e_p_n, e_r_n = _pose_error_fn(forward_fn, tgt, q_new, length_scale_mm)
             cost_n = np.einsum("ij,ij->i", err_n, err_n)
             better = cost_n <= cost
             q = np.where(better[:, None], q_new, q)
@@ -598,7 +630,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     idx = np.arange(big_n)
     q, it = solve(q, idx)
     total_iter += it
-    _, e_p, e_r = _pose_error(convention, params, target, q, length_scale_mm)
+    _, e_p, e_r = _pose_error_fn(forward_fn, target, q, length_scale_mm)
     for _ in range(restarts):
         bad = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)))
         if bad.size == 0:
@@ -607,12 +639,12 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
         q_bad, it = solve(start, bad)
         total_iter += it
         # keep a restart's answer only where it is better than what the pose already has
-        err_old = _pose_error(convention, params, target[bad], q[bad], length_scale_mm)[0]
-        err_new = _pose_error(convention, params, target[bad], q_bad, length_scale_mm)[0]
+        err_old = _pose_error_fn(forward_fn, target[bad], q[bad], length_scale_mm)[0]
+        err_new = _pose_error_fn(forward_fn, target[bad], q_bad, length_scale_mm)[0]
         better = np.einsum("ij,ij->i", err_new, err_new) < np.einsum("ij,ij->i", err_old, err_old)
         q[bad[better]] = q_bad[better]
-        _, e_p, e_r = _pose_error(convention, params, target, q, length_scale_mm)
-    jac = joint_jacobian(convention, params, q)
+        _, e_p, e_r = _pose_error_fn(forward_fn, target, q, length_scale_mm)
+    jac = jacobian_fn(q)
     jac[:, 3:] *= length_scale_mm
     sv = np.linalg.svd(jac, compute_uv=False)
     near_singular = sv[:, -1] / sv[:, 0] < singular_tol
@@ -631,7 +663,11 @@ def _restart_range(lo: np.ndarray | None, hi: np.ndarray | None, n: int) -> tupl
 
 
 def _pose_error(convention, params, target, q, length_scale_mm):
-    t = forward(convention, params, q)
+    return _pose_error_fn(lambda qq: forward(convention, params, qq), target, q, length_scale_mm)
+
+
+def _pose_error_fn(forward_fn, target, q, length_scale_mm):
+    t = forward_fn(q)
     e_pos = target[:, :3, 3] - t[:, :3, 3]
     e_rot = rotation_error(target[:, :3, :3], t[:, :3, :3])
     err = np.concatenate((e_pos, length_scale_mm * e_rot), axis=1)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -85,6 +86,32 @@ class RobotModel:
     @staticmethod
     def is_length(name: str) -> bool:
         return name.rstrip("0123456789") in LENGTH_KINDS
+
+    def names_hint(self) -> str:
+        return f"a1..a{self.n_joints}, alpha1.., d1.., theta1.., beta1.."
+
+    def joint_units(self) -> list[str]:
+        """File unit of each joint value (every DH joint here is revolute: degrees)."""
+        return ["deg"] * self.n_joints
+
+    # ------------------------------------------------------------------ identifiability in words
+    # (the same questions a URDF-born model answers in its own parameters, see perigon.urdf_model)
+    def base_null_names(self) -> list[tuple[str, str]]:
+        """Parameters that move the whole arm rigidly: (name, what)."""
+        return [("theta1", "turns the whole arm about the base axis"),
+                ("d1", "shifts the whole arm along the base axis")]
+
+    def flange_names(self) -> list[str]:
+        """The last link's parameters: a constant change of the flange frame."""
+        return [f"{k}{self.n_joints}" for k in PARAM_KINDS]
+
+    def flange_turn_names(self) -> list[str]:
+        return [f"{k}{self.n_joints}" for k in ("alpha", "theta", "beta")]
+
+    def beam_null_names(self) -> list[tuple[str, str]]:
+        """A laser along the flange z axis: the last joint's d and theta."""
+        n = self.n_joints
+        return [(f"d{n}", "moves the flange along the laser beam"), (f"theta{n}", "turns the flange about the laser beam")]
 
     # ------------------------------------------------------------------ kinematics (radians in)
     def fk(self, q: np.ndarray) -> np.ndarray:
@@ -159,6 +186,10 @@ def model_from_dict(doc: dict[str, Any], source: str = "<robot>") -> RobotModel:
     """Build a RobotModel from a parsed robot TOML document; errors name the source and field."""
     if not isinstance(doc, dict):
         raise InputError("not a robot file (expected a TOML table)", path=source)
+    if doc.get("convention") == "urdf" or "urdf" in doc:
+        from .urdf_model import model_from_toml_dict
+
+        return model_from_toml_dict(doc, source)
     if "joints" not in doc:
         kind = _guess_kind(doc)
         hint = f" (this looks like a {kind} file)" if kind else ""
@@ -217,14 +248,19 @@ def model_from_dict(doc: dict[str, Any], source: str = "<robot>") -> RobotModel:
 def _parse_prior(raw: Any, n_joints: int, source: str) -> dict[str, float]:
     """The [prior] table: positive finite standard deviations, keyed by ``length_mm``, ``angle_deg``
     or a parameter name (a1.., alpha1.., d1.., theta1.., beta1..; mm or deg)."""
+    names = {f"{k}{j + 1}" for k in PARAM_KINDS for j in range(n_joints)}
+    return _parse_prior_names(raw, names, f"a1..a{n_joints}, alpha1.., d1.., theta1.., beta1..", source)
+
+
+def _parse_prior_names(raw: Any, names: set[str], hint: str, source: str) -> dict[str, float]:
+    """`_parse_prior` for any model's parameter ``names`` (``hint`` lists them in words)."""
     if not isinstance(raw, dict):
         raise InputError("'prior' must be a table ([prior])", path=source)
-    names = {f"{k}{j + 1}" for k in PARAM_KINDS for j in range(n_joints)}
     out: dict[str, float] = {}
     for key, val in raw.items():
         if key not in PRIOR_KEYS and key not in names:
             raise InputError(f"[prior]: unknown key {_short_repr(key)}; use length_mm, angle_deg or a parameter "
-                             f"name (a1..a{n_joints}, alpha1.., d1.., theta1.., beta1..)", path=source)
+                             f"name ({hint})", path=source)
         v = _as_float(val)
         if v is None or not math.isfinite(v) or v <= 0.0:
             raise InputError(f"[prior].{key} must be a positive number (a standard deviation, mm or deg), "
@@ -307,9 +343,26 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError("malformed TOML: values nested too deeply", path=str(path)) from None
 
 
-def load_robot(spec: str | Path) -> RobotModel:
-    """A robot by built-in name (e.g. ``er3b-c30``) or by path to a robot TOML file."""
+#: --base-link / --tip-link of the running command, for every URDF it names (see `urdf_links`)
+_URDF_LINKS: ContextVar[tuple[str | None, str | None]] = ContextVar("urdf_links", default=(None, None))
+
+
+def urdf_links(base_link: str | None, tip_link: str | None) -> None:
+    """Set the chain (--base-link, --tip-link) that `load_robot` takes from a URDF file without its
+    own links, for the rest of this command (the CLI calls it once, before any robot is read)."""
+    _URDF_LINKS.set((base_link, tip_link))
+
+
+def load_robot(spec: str | Path, base_link: str | None = None, tip_link: str | None = None):
+    """A robot by built-in name (e.g. ``er3b-c30``), by path to a robot TOML file (DH, or a URDF-born
+    model), or by path to a URDF (``*.urdf``: the chain from ``base_link`` to ``tip_link``, defaults
+    from `urdf_links`, else the root and the single leaf)."""
     spec_str = str(spec)
+    if spec_str.lower().endswith(".urdf"):
+        from .urdf_file import load_urdf_robot
+
+        default_base, default_tip = _URDF_LINKS.get()
+        return load_urdf_robot(spec_str, base_link or default_base, tip_link or default_tip)
     if spec_str in builtin_names():
         text = resources.files("perigon.robots").joinpath(f"{spec_str}.toml").read_text()
         return model_from_dict(tomllib.loads(text), source=spec_str)
