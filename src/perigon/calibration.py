@@ -59,7 +59,7 @@ class Calibration:
         rows = []
         for name in self.candidates:
             k = names.index(name)
-            length = RobotModel.is_length(name)
+            length = nominal.is_length(name)
             conv = (lambda v: v) if length else math.degrees
             s = std.get(name)
             row = {"name": name, "unit": "mm" if length else "deg", "nominal": _clean(conv(vec0[k])),
@@ -149,7 +149,7 @@ class Calibration:
         for name in self.candidates:
             if det.get(name) != "prior":
                 continue
-            length = RobotModel.is_length(name)
+            length = self.session.nominal.is_length(name)
             conv = (lambda v: v) if length else math.degrees
             unit = "mm" if length else "deg"
             why = causes.get(name) or (f"the data barely constrain it (posterior sd {conv(std[name]):.3g} {unit} "
@@ -323,6 +323,12 @@ class Calibration:
             "nominal_convention": nominal_doc["convention"],
             "nominal_joints": nominal_doc["joints"],
         }
+        # a URDF-born nominal: its source file, chain and tip origin (perigon.urdf_model)
+        for key in ("urdf", "base_link", "tip_link", "tip"):
+            if key in nominal_doc:
+                table[f"nominal_{key}"] = nominal_doc[key]
+        if nominal_doc["convention"] == "urdf":
+            table["std_units"] = "mm for x, y, z (and prismatic dq), degrees for rx, ry, rz and dq"
         if self.selection is not None:
             table["threshold"] = self.selection.threshold
         if self.prior is not None:
@@ -395,6 +401,9 @@ def nominal_of(model: RobotModel, source: str | Path | None = None) -> RobotMode
     if "nominal_joints" in cal:
         doc = {"name": str(cal.get("nominal", model.name)), "convention": cal.get("nominal_convention", model.convention),
                "joints": cal["nominal_joints"]}
+        for key in ("urdf", "base_link", "tip_link", "tip"):
+            if f"nominal_{key}" in cal:
+                doc[key] = cal[f"nominal_{key}"]
         return model_from_dict(doc, source=f"{where}.nominal_joints")
     if "nominal" in cal:
         name = cal["nominal"]

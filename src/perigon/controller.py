@@ -87,7 +87,8 @@ def flip_wrist_seed(nominal: RobotModel, q: np.ndarray) -> np.ndarray:
     """Starting joints for the other wrist configuration of a spherical wrist: with e_j = q_j + theta_j,
     (e4, e5, e6) -> (e4 + pi, -e5, e6 + pi), wrapped into the joint limits where a turn allows."""
     out = q.copy()
-    t = nominal.params[:, 3]
+    # the joint zero offsets: DH theta; a URDF-born model's dq (zero at nominal)
+    t = nominal.params[:, 3] if nominal.convention in ("dh", "mdh") else nominal.offsets
     out[:, 3] = q[:, 3] + math.pi
     out[:, 4] = -(q[:, 4] + t[4]) - t[4]
     out[:, 5] = q[:, 5] + math.pi

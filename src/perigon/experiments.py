@@ -151,7 +151,7 @@ def preset_errors(sim: Simulation) -> dict[str, float]:
     """Truth minus nominal per parameter, in file units (mm / deg)."""
     names = sim.nominal.param_names()
     d = sim.world.robot.vector() - sim.nominal.vector()
-    return {n: (float(v) if RobotModel.is_length(n) else math.degrees(v)) for n, v in zip(names, d)}
+    return {n: (float(v) if sim.nominal.is_length(n) else math.degrees(v)) for n, v in zip(names, d)}
 
 
 def demo_rows_text(result: DemoResult) -> tuple[list[str], list[list]]:

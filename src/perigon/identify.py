@@ -72,7 +72,7 @@ class Prior:
         over = dict(self.per_parameter)
         out = []
         for name in nominal.param_names():
-            length = RobotModel.is_length(name)
+            length = nominal.is_length(name)
             v = over.get(name, self.length_mm if length else self.angle_deg)
             out.append(v if length else math.radians(v))
         return np.array(out)
@@ -119,7 +119,7 @@ def prior_vector(problem: "Problem", prior: Prior | None) -> np.ndarray | None:
         return None
     out = np.full(problem.n, np.inf)
     o = problem.offsets[ROBOT]
-    out[o:o + 5 * problem.nominal.n_joints] = prior.sd(problem.nominal)
+    out[o:o + problem.robot.size] = prior.sd(problem.nominal)
     return out
 
 
@@ -135,7 +135,7 @@ def determined_by(posterior_sd: float, prior_sd: float) -> str:
 
 def robot_block(nominal: RobotModel, free_names: Sequence[str]) -> Block:
     names = nominal.param_names()
-    units = ["mm" if RobotModel.is_length(n) else "rad" for n in names]
+    units = ["mm" if nominal.is_length(n) else "rad" for n in names]
     typical = np.array([TYPICAL_LENGTH_MM if u == "mm" else TYPICAL_ANGLE_RAD for u in units])
     free = np.array([n in set(free_names) for n in names])
     return Block(ROBOT, names, nominal.vector(), units, free, typical, "robot kinematic parameters")
@@ -143,7 +143,11 @@ def robot_block(nominal: RobotModel, free_names: Sequence[str]) -> Block:
 
 def default_candidates(nominal: RobotModel) -> list[str]:
     """a, alpha, d, theta of every joint, plus Hayati's beta_j where axis j+1 is (nearly) parallel to
-    axis j (standard DH: alpha_j ~ 0; modified DH: alpha_{j+1} ~ 0), where DH is ill-conditioned."""
+    axis j (standard DH: alpha_j ~ 0; modified DH: alpha_{j+1} ~ 0), where DH is ill-conditioned.
+    A URDF-born model says its own (`UrdfModel.default_candidates`)."""
+    own = getattr(nominal, "default_candidates", None)
+    if own is not None:
+        return own()
     n = nominal.n_joints
     names = [f"{k}{j + 1}" for k in ("a", "alpha", "d", "theta") for j in range(n)]
     alpha = nominal.params[:, 1]
@@ -445,6 +449,8 @@ def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, nulls, 
     like = ", ".join(top) if top else "the other parameters"
     if unique < 1e-3 * after_nuisance:
         parallel = _parallel_pair(nominal, name)
+        if parallel and nominal.convention == "urdf":
+            return f"{parallel}; it cannot be told apart from {like}"
         if parallel:
             return (f"{parallel}: a shift along their common axis is the same whichever joint carries it; "
                     f"it cannot be told apart from {like}")
@@ -454,6 +460,9 @@ def _reason(problem: Problem, js, resid, k, kept_rob, pivots, threshold, nulls, 
 
 
 def _parallel_pair(nominal: RobotModel, name: str) -> str | None:
+    merged = getattr(nominal, "merged_words", None)
+    if merged is not None:                    # a URDF-born model names its own redundancies
+        return merged(name)
     if not name.startswith("d") or not name[1:].isdigit():
         return None
     j = int(name[1:]) - 1
@@ -475,7 +484,7 @@ def _null_directions(problem: Problem, js: np.ndarray, threshold: float = DEFAUL
     grows by one typical length error; it is reported when its whitened signal is below the
     threshold, like a single parameter would be, in the words of the constraint that cannot see it."""
     out = []
-    lengths = np.array([RobotModel.is_length(n) and b == ROBOT for n, b in zip(problem.names, problem.block_of)])
+    lengths = np.array([problem.nominal.is_length(n) and b == ROBOT for n, b in zip(problem.names, problem.block_of)])
     v = np.where(lengths, problem.x0, 0.0)
     if not np.any(v):
         return out
@@ -493,6 +502,9 @@ def parse_params(spec: str, nominal: RobotModel) -> tuple[str, list[str] | None]
     if spec == "auto":
         return "auto", None
     if spec == "paper":
+        if nominal.convention not in ("dh", "mdh"):
+            raise InputError("--params paper (eq. 12) names DH parameters; this robot is URDF-born: use auto or "
+                             f"a list of {nominal.names_hint()}")
         if nominal.n_joints != 6:
             raise InputError("--params paper (eq. 12) is defined for 6-joint robots")
         return "paper", list(PAPER_PARAMS)
@@ -502,8 +514,7 @@ def parse_params(spec: str, nominal: RobotModel) -> tuple[str, list[str] | None]
     valid = set(nominal.param_names())
     for n in names:
         if n not in valid:
-            raise InputError(f"--params: unknown parameter {n!r}; names are a1..a{nominal.n_joints}, "
-                             f"alpha1.., d1.., theta1.., beta1..")
+            raise InputError(f"--params: unknown parameter {n!r}; names are {nominal.names_hint()}")
     if len(set(names)) != len(names):
         raise InputError("--params: a parameter is listed twice")
     return "list", names

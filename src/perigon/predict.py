@@ -41,7 +41,8 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     """(3N, K) position Jacobian with what each validation frame absorbs projected out."""
     frames = model.fk(q)
     p, rot = frames[:, :3, 3], frames[:, :3, :3]
-    jac = model.param_jacobian(q)[:, :3, :].reshape(-1, 5 * model.n_joints)
+    jac = model.param_jacobian(q)[:, :3, :]
+    jac = jac.reshape(-1, jac.shape[-1])
     n = q.shape[0]
     g = np.zeros((n, 3, 6))
     g[:, :, :3] = np.eye(3)

@@ -38,6 +38,17 @@ def _load_yourdfpy(path: str):
     p = Path(path)
     if not p.is_file():
         raise InputError("no such URDF file", path=path)
+    try:
+        root = ET.parse(str(p)).getroot()
+    except ET.ParseError as exc:
+        raise InputError(f"malformed XML: {exc}", path=path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read the URDF: {exc.strerror or exc}", path=path) from None
+    if root.tag != "robot":
+        raise InputError(f"not a URDF: the root element is <{root.tag}>, not <robot>", path=path)
+    for element in root.iter():
+        if element.tag in ("link", "joint") and not element.get("name"):
+            raise InputError(f"a <{element.tag}> has no name attribute", path=path)
     # yourdfpy logs (and swallows) what it cannot parse; perigon's own checks below say it in one line
     log = logging.getLogger("yourdfpy")
     level = log.level
@@ -45,8 +56,10 @@ def _load_yourdfpy(path: str):
     try:
         return yourdfpy.URDF.load(str(p), build_scene_graph=False, build_collision_scene_graph=False,
                                   load_meshes=False, load_collision_meshes=False)
-    except Exception as exc:                       # lxml syntax errors, missing attributes, ...
+    except Exception as exc:                       # missing attributes, bad numbers, ...
         text = " ".join(str(exc).split()) or type(exc).__name__
+        if isinstance(exc, KeyError):
+            text = f"a required attribute {text} is missing"
         raise InputError(f"not a readable URDF: {text[:200]}", path=path) from None
     finally:
         log.setLevel(level)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 
 @click.command(help="Run the PEC acquisition procedure (paper section III) on the devices of DEVICES.toml "
                     "(real drivers, the simulated world or a replayed session log) and append each recorded "
@@ -19,6 +21,7 @@ import click
               help="Output folder (measurements.csv, rig.toml, plan.toml, session.jsonl).")
 @click.option("--resume", is_flag=True, help="Continue the session in --out after its last complete station.")
 @click.option("--quiet", is_flag=True, help="No progress lines on stderr.")
+@urdf_link_options
 def acquire(rig_path, plan_path, devices_path, out, resume, quiet) -> None:
     import sys
 

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 from ..registry import REGISTRY, all_options
 
 
@@ -79,6 +81,7 @@ def _method_values(raw: dict) -> dict:
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a calibrated model perigon wrote "
                                             "(never one of the inputs).")
 @_with_method_options
+@urdf_link_options
 def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, workspace, report_dir, as_json, force,
               **method_raw) -> None:
     from pathlib import Path

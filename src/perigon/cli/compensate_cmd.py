@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 HELP = """Compensate TARGETS with the calibrated MODEL (TOML).
 
 TARGETS is a CSV with header x,y,z,roll,pitch,yaw: the wanted flange position x, y, z in mm and
@@ -42,6 +44,7 @@ Exit status 0 when every target is reached (near_singular rows are warned about 
                    "branch of many 6-axis arms); a target with no such solution is unreachable.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a table perigon compensate wrote "
                                             "(never one of the inputs).")
+@urdf_link_options
 def compensate(model_path: str, targets_path: str, out: str, nominal_spec: str | None, seed_joints: str | None,
                configuration: str | None, force: bool) -> None:
     import numpy as np

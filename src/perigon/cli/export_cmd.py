@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 FORMAT_HELP = {
     "urdf": "URDF chain base_link -> link1..linkN -> flange (metres and radians, as URDF requires)",
     "json": "JSON: name, convention, units, joints (mm, deg), calibration table",
@@ -22,6 +24,7 @@ FORMAT_HELP = {
               help="Write to this file (atomically) instead of standard output.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a file perigon export wrote in this "
                                             "format (never the model itself).")
+@urdf_link_options
 def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
     from ..export import CONVENTION_FORMULAS, export as export_text, not_exported
     from ..fileio import atomic_write_text

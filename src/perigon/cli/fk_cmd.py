@@ -3,12 +3,15 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 
 @click.command(help="Flange pose of ROBOT (built-in name or robot TOML path) at joint angles --q "
                     "(degrees). Prints the 4x4 transform, translation in mm.")
 @click.argument("robot")
 @click.option("--q", "q_text", required=True, help="Joint angles in degrees, comma-separated: Q1,Q2,...")
 @click.option("--json", "as_json", is_flag=True, help='Print {"T": [[4x4]]} (translation in mm).')
+@urdf_link_options
 def fk(robot: str, q_text: str, as_json: bool) -> None:
     import numpy as np
 

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 
 @click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool (or on a Dask "
                     "cluster, --dask) and report, per method, the median and 95th percentile of the validation "
@@ -32,6 +34,7 @@ import click
               help="Run the trials on an existing Dask cluster, given its scheduler address (e.g. "
                    "tcp://10.0.0.5:8786), instead of local worker processes. The workers need the same perigon "
                    "(pip install 'perigon[dask]'); the results are identical to the local pool's for the same seeds.")
+@urdf_link_options
 def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_path, rig_path, force, errors,
                dask_address) -> None:
     import os

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 
 @click.command(help="Plan a PEC acquisition: beam tilts, rolls about the beam, stand-offs, wrist configurations "
                     "and up to --placements table placements in the reachable workspace, chosen greedily to "
@@ -28,6 +30,7 @@ import click
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a plan perigon wrote (never one of "
                                             "the inputs).")
+@urdf_link_options
 def plan(robot, rig_path, out, sets, placements, max_tilt_deg, index, candidates, fix_laser, seed, force) -> None:
     import math
 

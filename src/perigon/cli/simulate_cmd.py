@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
+
 
 OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.toml", "plan.toml", "nominal.toml",
            "truth.toml")
@@ -46,6 +48,7 @@ OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.to
 @click.option("--no-noise", is_flag=True, help="Switch every noise source off (errors stay).")
 @click.option("--force", is_flag=True, help="Write into --out even if it holds files of the same names and is not a "
                                             "session folder perigon simulate wrote (never an input of this run).")
+@urdf_link_options
 def simulate(robot, errors, sets, seed, out, rig_path, plan_path, tracker_points, joint_noise_deg, psd_noise_um,
              indexing_error_deg, laser_offset_mm, laser_tilt_deg, laser_drift_deg_per_h, tracker_tool, radius_error_um,
              psd1_offset_mm, placement_error_mm, placement_tilt_deg, no_noise, force) -> None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import click
 
+from ._common import urdf_link_options
 from ._trackeropts import tracker_data_options
 
 
@@ -36,6 +37,7 @@ from ._trackeropts import tracker_data_options
                    "calibration estimated, if any, else the same].")
 @tracker_data_options
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@urdf_link_options
 def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube_center, cycles, seed, tool,
              joints, length_unit, angle_unit, joint_columns, exclude, as_json) -> None:
     from pathlib import Path

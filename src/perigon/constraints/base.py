@@ -75,24 +75,33 @@ class Null:
     why: str
 
 
-def relative_nulls(why: str) -> list[Null]:
-    """theta1 and d1: a rigid turn about / shift along the base axis, for any constraint that compares
+def relative_nulls(why: str, nominal: RobotModel | None = None) -> list[Null]:
+    """The parameters that move the whole arm rigidly (DH: theta1 and d1, a turn about / shift along
+    the base axis; a URDF-born model: joint 1's origin and offset), for any constraint that compares
     measured points with each other or with unknown fixed points (``why`` says how it is blind)."""
-    return [Null("theta1", "turns the whole arm about the base axis", why),
-            Null("d1", "shifts the whole arm along the base axis", why)]
+    if nominal is None:
+        return [Null("theta1", "turns the whole arm about the base axis", why),
+                Null("d1", "shifts the whole arm along the base axis", why)]
+    return [Null(name, what, why) for name, what in nominal.base_null_names()]
 
 
-def flange_transform_nulls(n: int, why: str) -> list[Null]:
-    """The last link's parameters, a constant change of the flange frame: for a point whose offset in
-    the flange frame is itself estimated (a reflector, a wire attachment, a probe tip)."""
+def flange_transform_nulls(n, why: str) -> list[Null]:
+    """The last link's parameters (``n``: the joint count, or the robot model: a URDF-born one names
+    its tip origin), a constant change of the flange frame: for a point whose offset in the flange
+    frame is itself estimated (a reflector, a wire attachment, a probe tip)."""
     what = "changes the flange frame by a constant transform, as a different tool would"
+    if not isinstance(n, int):
+        return [Null(name, what, why) for name in n.flange_names()]
     return [Null(f"{k}{n}", what, why) for k in ("a", "alpha", "d", "theta", "beta")]
 
 
-def flange_turn_nulls(n: int) -> list[Null]:
-    """A point at the flange origin cannot see the flange turn about that origin."""
+def flange_turn_nulls(n) -> list[Null]:
+    """A point at the flange origin cannot see the flange turn about that origin (``n``: the joint
+    count, or the robot model)."""
     what = "turns the flange about its own origin"
     why = "a measured flange position cannot see it"
+    if not isinstance(n, int):
+        return [Null(name, what, why) for name in n.flange_turn_names()]
     return [Null(f"{k}{n}", what, why) for k in ("alpha", "theta", "beta")]
 
 

@@ -161,12 +161,12 @@ class DistanceLengths:
 
     def nulls(self, nominal) -> list:
         n = nominal.n_joints
-        out = relative_nulls("the free anchor (a fixed point at an unknown position) moves with it, so no distance "
+        out = relative_nulls(nominal=nominal, why="the free anchor (a fixed point at an unknown position) moves with it, so no distance "
                              "to it changes") if self.anchor_free else []
         if self.tool_free:
-            out += flange_transform_nulls(n, "the estimated attachment point absorbs it")
+            out += flange_transform_nulls(nominal, "the estimated attachment point absorbs it")
         else:
-            out += flange_turn_nulls(n)
+            out += flange_turn_nulls(nominal)
         return out
 
     def sigma(self) -> np.ndarray:
@@ -358,9 +358,9 @@ def _large_corrections(nominal, model, solution, problem) -> list[str]:
         if problem.block_of[k] != ROBOT:
             continue
         name = names[k]
-        if RobotModel.is_length(name) and abs(delta[k]) > LARGE_LENGTH_MM:
+        if nominal.is_length(name) and abs(delta[k]) > LARGE_LENGTH_MM:
             out.append(f"{name} {delta[k]:+.2f} mm")
-        elif not RobotModel.is_length(name) and abs(math.degrees(delta[k])) > LARGE_ANGLE_DEG:
+        elif not nominal.is_length(name) and abs(math.degrees(delta[k])) > LARGE_ANGLE_DEG:
             out.append(f"{name} {math.degrees(delta[k]):+.3f} deg")
     return out
 

@@ -47,7 +47,7 @@ class RadiusDistances:
         return self.spots.blocks() + [self.radius]
 
     def nulls(self, nominal) -> list:
-        return self.spots.beam_nulls(nominal) + relative_nulls("no constraint between measured points can see it")
+        return self.spots.beam_nulls(nominal) + relative_nulls(nominal=nominal, why="no constraint between measured points can see it")
 
     def sigma(self) -> np.ndarray:
         return np.ones(4 * self.n_sets)

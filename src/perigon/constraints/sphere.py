@@ -100,9 +100,9 @@ class SphereTouches:
         return self._sigma
 
     def nulls(self, nominal: RobotModel) -> list:
-        out = relative_nulls("the sphere's centre is an unknown point, which moves with it")
+        out = relative_nulls(nominal=nominal, why="the sphere's centre is an unknown point, which moves with it")
         if self.tool_free:
-            out += flange_transform_nulls(nominal.n_joints, "the estimated stylus offset absorbs it")
+            out += flange_transform_nulls(nominal, "the estimated stylus offset absorbs it")
         return out
 
     def evaluate(self, state: State):

@@ -177,7 +177,7 @@ class BeamSpots:
         """(M, 3, K) derivative of the spots with respect to the robot parameters (or (M, k, K) onto
         ``robot_rows``), proj (J_p - [spot - p]x J_w), computed over blocks of poses so that the (N, 6, K) parameter
         Jacobian of a long session (thousands of sets) never exists whole."""
-        k = 5 * robot.n_joints
+        k = robot.vector().size
         if self.robot_rows is not None:
             proj = self.robot_rows @ proj
         out = np.empty((self.m, proj.shape[1], k))
@@ -223,10 +223,11 @@ class BeamSpots:
     def beam_nulls(self, nominal: RobotModel) -> list[Null]:
         """What no constraint on beam spots can see: a move of the flange along the beam, a turn
         about it (the last joint's d and theta, the beam lying along the flange z axis)."""
-        n = nominal.n_joints
-        return [Null(f"d{n}", "moves the flange along the laser beam",
-                     f"a beam (a line) cannot see it, so any d{n} error stays in every flange position"),
-                Null(f"theta{n}", "turns the flange about the laser beam", "a beam (a line) cannot see it")]
+        (shift, shift_what), (turn, turn_what) = nominal.beam_null_names() or ((None, ""), (None, ""))
+        if shift is None:
+            return []
+        return [Null(shift, shift_what, f"a beam (a line) cannot see it, so any {shift} error stays in every flange position"),
+                Null(turn, turn_what, "a beam (a line) cannot see it")]
 
     def starting_state(self) -> State:
         """The nominal robot with every block at its starting value (for fixed noise weights)."""

@@ -78,7 +78,7 @@ class TableGeometry:
         return self.spots.blocks() + [self.table, self.psd1, self.radius, self.indexing]
 
     def nulls(self, nominal) -> list:
-        return self.spots.beam_nulls(nominal) + relative_nulls(
+        return self.spots.beam_nulls(nominal) + relative_nulls(nominal=nominal, why=
             "the table's placement is an unknown too, so a rigid motion of the whole arm is the same as another "
             "placement of the table; no constraint between measured points can see it")
 

@@ -73,12 +73,12 @@ class TrackerPositions:
 
     def nulls(self, nominal) -> list:
         n = nominal.n_joints
-        out = relative_nulls("the estimated tracker frame absorbs it") if self.estimate_frame else []
+        out = relative_nulls(nominal=nominal, why="the estimated tracker frame absorbs it") if self.estimate_frame else []
         if self.tool_free:
-            out += flange_transform_nulls(n, "the estimated reflector offset absorbs it (the TCP teach-in does the "
+            out += flange_transform_nulls(nominal, "the estimated reflector offset absorbs it (the TCP teach-in does the "
                                              "same for a tool)")
         elif not np.any(self.tool0):
-            out += flange_turn_nulls(n)
+            out += flange_turn_nulls(nominal)
         return out
 
     def _make_blocks(self) -> tuple[Block, Block]:

@@ -154,7 +154,7 @@ def random_robot(nominal: RobotModel, seed: int, *, length_mm: float = RANDOM_LE
     for k, name in enumerate(names):
         if name.startswith("beta") and name not in betas:
             continue
-        vec[k] += draw[k] * (length_mm if RobotModel.is_length(name) else angle)
+        vec[k] += draw[k] * (length_mm if nominal.is_length(name) else angle)
     return nominal.with_vector(vec, name=f"{nominal.name} (true: random errors, seed {seed})")
 
 
@@ -166,18 +166,22 @@ def robot_errors(nominal: RobotModel, spec: str, seed: int = 0) -> RobotModel:
     if spec == "none":
         return nominal.with_vector(nominal.vector(), name=f"{nominal.name} (true = nominal)")
     if spec == "paper-table1":
+        if nominal.convention not in ("dh", "mdh"):
+            raise InputError("--errors paper-table1 names DH parameters; for a URDF-born robot use random, none or "
+                             "a robot TOML of true parameters")
         if nominal.n_joints != 6:
             raise InputError("--errors paper-table1 needs a 6-joint robot")
         vec = nominal.vector()
         for name, err in PAPER_TABLE1_ERRORS.items():
             k = nominal.param_index(name)
-            vec[k] += err if RobotModel.is_length(name) else math.radians(err)
+            vec[k] += err if nominal.is_length(name) else math.radians(err)
         return nominal.with_vector(vec, name=f"{nominal.name} (true: paper Table 1 errors)")
     path = Path(spec)
     if not path.exists():
         raise InputError(f"--errors must be paper-table1, none, random or a robot TOML file; no file {spec!r}")
     true = load_robot(path)
-    if true.n_joints != nominal.n_joints or true.convention != nominal.convention:
+    if (true.n_joints != nominal.n_joints or true.convention != nominal.convention
+            or true.param_names() != nominal.param_names()):
         raise InputError(f"true robot has {true.n_joints} joints ({true.convention}); the nominal "
                          f"{nominal.name} has {nominal.n_joints} ({nominal.convention})", path=spec)
     return true
