@@ -101,6 +101,11 @@ def flip_wrist_seed(nominal: RobotModel, q: np.ndarray) -> np.ndarray:
 
 
 def home(nominal: RobotModel) -> np.ndarray:
+    """The IK start of a plan's first pose: the zero joint vector clipped into the limits, or the
+    model's own home where it has one (a URDF-born model: the middle of its limits)."""
+    own = getattr(nominal, "home", None)
+    if own is not None:
+        return own()
     lim = nominal.finite_limits()
     return np.clip(np.zeros(nominal.n_joints), lim[:, 0], lim[:, 1])
 
@@ -195,7 +200,12 @@ def servo_step(nominal: RobotModel, q: np.ndarray, reading: np.ndarray, e_u: np.
     shift = -(reading[:, :1] * e_u + reading[:, 1:] * e_v)
     twist = np.concatenate((shift, np.zeros_like(shift)), axis=1)
     jac = nominal.joint_jacobian(q)
-    return q + np.linalg.solve(jac, twist[:, :, None])[:, :, 0]
+    if jac.shape[2] == 6:
+        return q + np.linalg.solve(jac, twist[:, :, None])[:, :, 0]
+    # another number of joints (a 7-axis arm): the least joint motion that makes the move,
+    # J^T (J J^T)^-1 twist
+    y = np.linalg.solve(jac @ np.swapaxes(jac, 1, 2), twist[:, :, None])
+    return q + (np.swapaxes(jac, 1, 2) @ y)[:, :, 0]
 
 
 def outside_aperture(reading: np.ndarray, rig: Rig) -> str:

@@ -68,7 +68,8 @@ class Measurements:
     def to_csv(self) -> str:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(MEAS_HEADER + ["placement", "time_s"])
+        qcols = [f"q{j + 1}" for j in range(self.q.shape[1])]
+        w.writerow(MEAS_HEADER[:3] + qcols + MEAS_HEADER[-2:] + ["placement", "time_s"])
         qd = np.degrees(self.q)
         for i in range(len(self)):
             w.writerow([int(self.set[i]), STATIONS[self.station[i]], int(self.pose[i]),
@@ -95,7 +96,7 @@ class TrackerPoints:
     def to_csv(self) -> str:
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(TRACKER_HEADER)
+        w.writerow([f"q{j + 1}" for j in range(self.q.shape[1])] + TRACKER_HEADER[-3:])
         for qi, pi in zip(np.degrees(self.q), self.xyz):
             w.writerow([*(f"{v:.9f}" for v in qi), *(f"{v:.6f}" for v in pi)])
         return buf.getvalue()

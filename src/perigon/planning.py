@@ -98,7 +98,11 @@ MIN_CONDITION = 0.005
 
 
 def planner_home(nominal: RobotModel) -> np.ndarray:
-    """(n,) IK start [rad] of the planner's candidate sets, clipped into the joint limits."""
+    """(n,) IK start [rad] of the planner's candidate sets, clipped into the joint limits (a
+    URDF-born model: its own home, the middle of its limits)."""
+    own = getattr(nominal, "home", None)
+    if own is not None:
+        return own()
     n = nominal.n_joints
     lim = nominal.finite_limits()
     deg = list(PLANNER_HOME_DEG[:n]) + [0.0] * max(0, n - len(PLANNER_HOME_DEG))
@@ -449,7 +453,7 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
     say("judging the paper's plan with the same index")
     paper_value, paper_seen, paper_pred, note = None, 0, None, ""
     try:
-        paper_value, paper_seen, paper_pred = plan_index(nominal, rig, paper_plan(n_sets), index, laser_free=laser_free,
+        paper_value, paper_seen, paper_pred = plan_index(nominal, rig, paper_plan(n_sets, alternate_wrist=nominal.n_joints == 6), index, laser_free=laser_free,
                                                          prior=prior, objective_names=names, detail=True)
     except ValueError as exc:
         note = f"the paper's plan could not be judged on this rig: {exc}"

@@ -234,6 +234,8 @@ def robot_difference(a, b) -> str | None:
         return f"{a.n_joints} joints against {b.n_joints}"
     if a.convention != b.convention:
         return f"the {a.convention} convention against {b.convention}"
+    if a.convention == "urdf":
+        return _urdf_difference(a, b)
     for j in range(a.n_joints):
         for k, kind in enumerate(PARAM_KINDS):
             x, y = a.params[j, k], b.params[j, k]
@@ -244,6 +246,24 @@ def robot_difference(a, b) -> str | None:
                 d = abs((x - y + math.pi) % (2 * math.pi) - math.pi)
                 if math.degrees(d) > SAME_ROBOT_DEG:
                     return f"{kind}{j + 1} = {math.degrees(x):.3f} deg against {math.degrees(y):.3f} deg"
+    return None
+
+
+def _urdf_difference(a, b) -> str | None:
+    """`robot_difference` for URDF-born models: the same joints, and origins within the same bounds."""
+    if a.joint_names != b.joint_names:
+        return f"joints {', '.join(a.joint_names)} against {', '.join(b.joint_names)}"
+    if a.n_origins != b.n_origins:
+        return "a tip origin against none"
+    oa, ob = a.offsets_folded().origins(), b.offsets_folded().origins()
+    for j in range(a.n_origins):
+        label = a.origin_labels()[j]
+        dist = float(np.linalg.norm(oa[j, :3, 3] - ob[j, :3, 3]))
+        if dist > SAME_ROBOT_MM:
+            return f"origin {label} {dist:.3f} mm apart"
+        turn = float(np.degrees(np.arccos(np.clip((np.trace(oa[j, :3, :3].T @ ob[j, :3, :3]) - 1) / 2, -1, 1))))
+        if turn > SAME_ROBOT_DEG:
+            return f"origin {label} turned {turn:.3f} deg"
     return None
 
 

@@ -293,6 +293,13 @@ class UrdfModel:
         q = np.atleast_2d(q)
         return np.all((q >= self.limits[:, 0] + margin) & (q <= self.limits[:, 1] - margin), axis=1)
 
+    def home(self) -> np.ndarray:
+        """(n,) the controller's and planner's IK start [rad; mm]: the middle of each joint's limits
+        (0 for a continuous joint), e.g. the Panda's elbow bent instead of its singular zero pose."""
+        lim = self.limits
+        mid = np.where(np.isfinite(lim).all(axis=1), lim.mean(axis=1), 0.0)
+        return np.clip(mid, lim[:, 0], lim[:, 1])
+
     def finite_limits(self) -> np.ndarray:
         lim = self.limits.copy()
         lim[~np.isfinite(lim[:, 0]), 0] = -math.pi

@@ -47,7 +47,7 @@ def simulate(nominal: RobotModel, rig: Rig, *, errors: str = "paper-table1", set
              progress: Callable[[int, int], None] | None = None) -> Simulation:
     """Simulate a full session. ``plan`` defaults to the paper's procedure with ``sets`` sets."""
     if plan is None:
-        plan = paper_plan(sets)
+        plan = paper_plan(sets, alternate_wrist=nominal.n_joints == 6)   # the flip: 6-axis arms
     rig = plan.apply_to(rig)
     world = make_world(nominal, rig, errors, seed=seed, noise=noise, **(world_options or {}))
     meas = acquire(world, nominal, plan, seed=seed, servo=servo, progress=progress)
