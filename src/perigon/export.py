@@ -280,7 +280,25 @@ FORMATS: dict[str, Callable[[RobotModel], str]] = {
 
 
 def export(model: RobotModel, fmt: str) -> str:
-    """The model as text in format ``fmt`` (one of `FORMATS`)."""
+    """The model as text in format ``fmt`` (one of `FORMATS`). A URDF-born model: ``urdf`` is its
+    source file with the corrected joint origins (perigon.urdf_file), ``json`` its model TOML as
+    JSON; ``dh-table`` is refused (it has no DH table)."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {sorted(FORMATS)}")
+    if model.convention == "urdf":
+        return _export_urdf_born(model, fmt)
     return FORMATS[fmt](model)
+
+
+def _export_urdf_born(model, fmt: str) -> str:
+    from .errors import InputError
+    from .urdf_file import calibrated_urdf_text
+
+    if fmt == "urdf":
+        return calibrated_urdf_text(model)
+    if fmt == "json":
+        doc = model.to_toml_dict()
+        doc["units"] = {"length": "mm", "angle": "deg", "prismatic joint values": "mm"}
+        return json.dumps(doc, indent=2, allow_nan=False, default=_json_default) + "\n"
+    raise InputError(f"--format {fmt}: {model.name} is a URDF-born model (joint origins, not a DH table); "
+                     "export it as urdf or json")

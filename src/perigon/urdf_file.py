@@ -236,4 +236,8 @@ def calibrated_urdf_text(model: UrdfModel, source: str | Path | None = None) -> 
         r, p, y = matrix_rpy(own[:3, :3])
         origin.set("xyz", " ".join(_fmt(v / 1000.0) for v in own[:3, 3]))
         origin.set("rpy", " ".join(_fmt(v) for v in (r, p, y)))
+    note = ET.Comment(f" perigon: {Path(source).name} with the origins of the chain {model.base_link} -> "
+                      f"{model.tip_link} from the model {model.name!r} (metres, radians) ")
+    note.tail = "\n  "
+    tree.getroot().insert(0, note)
     return '<?xml version="1.0"?>\n' + ET.tostring(tree.getroot(), encoding="unicode") + "\n"

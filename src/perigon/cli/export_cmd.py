@@ -35,7 +35,7 @@ def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
     if out is not None:
         claim_output_file(out, fmt, inputs=[model_path], force=force)
     text = export_text(model, fmt)
-    if fmt == "dh-table":
+    if fmt == "dh-table" and model.convention in CONVENTION_FORMULAS:
         # a bare table does not say which convention its rows follow; the reader must know
         click.echo(f"perigon: note: rows follow the {model.convention} convention: "
                    f"{CONVENTION_FORMULAS[model.convention]}", err=True)
