@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import tomllib
-from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from . import kinematics
+from .chain_links import current_urdf_links, urdf_links  # noqa: F401  (re-exported)
 from .errors import InputError
 from .fileio import atomic_write_text, read_input_text, toml_dumps
 from .kinematics import LENGTH_KINDS, PARAM_KINDS
@@ -189,7 +189,9 @@ def model_from_dict(doc: dict[str, Any], source: str = "<robot>") -> RobotModel:
     if doc.get("convention") == "urdf" or "urdf" in doc:
         from .urdf_model import model_from_toml_dict
 
-        return model_from_toml_dict(doc, source)
+        born = model_from_toml_dict(doc, source)
+        prior = _parse_prior_names(doc.get("prior", {}), set(born.param_names()), born.names_hint(), source)
+        return replace(born, prior=prior)
     if "joints" not in doc:
         kind = _guess_kind(doc)
         hint = f" (this looks like a {kind} file)" if kind else ""
@@ -343,16 +345,6 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError("malformed TOML: values nested too deeply", path=str(path)) from None
 
 
-#: --base-link / --tip-link of the running command, for every URDF it names (see `urdf_links`)
-_URDF_LINKS: ContextVar[tuple[str | None, str | None]] = ContextVar("urdf_links", default=(None, None))
-
-
-def urdf_links(base_link: str | None, tip_link: str | None) -> None:
-    """Set the chain (--base-link, --tip-link) that `load_robot` takes from a URDF file without its
-    own links, for the rest of this command (the CLI calls it once, before any robot is read)."""
-    _URDF_LINKS.set((base_link, tip_link))
-
-
 def load_robot(spec: str | Path, base_link: str | None = None, tip_link: str | None = None):
     """A robot by built-in name (e.g. ``er3b-c30``), by path to a robot TOML file (DH, or a URDF-born
     model), or by path to a URDF (``*.urdf``: the chain from ``base_link`` to ``tip_link``, defaults
@@ -361,7 +353,7 @@ def load_robot(spec: str | Path, base_link: str | None = None, tip_link: str | N
     if spec_str.lower().endswith(".urdf"):
         from .urdf_file import load_urdf_robot
 
-        default_base, default_tip = _URDF_LINKS.get()
+        default_base, default_tip = current_urdf_links()
         return load_urdf_robot(spec_str, base_link or default_base, tip_link or default_tip)
     if spec_str in builtin_names():
         text = resources.files("perigon.robots").joinpath(f"{spec_str}.toml").read_text()

@@ -443,9 +443,8 @@ JOINT_KEYS = {"name", "type", "parent", "child", "xyz", "rpy", "axis", "offset",
 
 
 def model_from_toml_dict(doc: dict[str, Any], source: str) -> UrdfModel:
-    """A UrdfModel from a model TOML written by `UrdfModel.to_toml_dict` (mm, deg)."""
-    from .model import _parse_prior_names
-
+    """A UrdfModel from a model TOML written by `UrdfModel.to_toml_dict` (mm, deg); its [prior] is
+    checked by the caller (perigon.model, which knows the [prior] keys of every robot file)."""
     unknown = set(doc) - TOP_KEYS
     if unknown:
         raise InputError(f"unknown key(s) {sorted(unknown, key=str)} in a URDF-born robot file", path=source)
@@ -521,9 +520,7 @@ def model_from_toml_dict(doc: dict[str, Any], source: str) -> UrdfModel:
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise InputError("field 'description' must be a string", path=source)
-    model = UrdfModel(name=name, urdf=doc["urdf"], base_link=doc["base_link"], tip_link=doc["tip_link"],
+    return UrdfModel(name=name, urdf=doc["urdf"], base_link=doc["base_link"], tip_link=doc["tip_link"],
                       joint_names=tuple(names), joint_types=tuple(types), links=tuple(links), axes=axes,
                       xyz=xyz, ref_rot=ref, rot=np.zeros((m, 3)), offsets=offsets, limits=limits,
                       has_tip=tip is not None, description=description, calibration=cal)
-    prior = _parse_prior_names(doc.get("prior", {}), set(model.param_names()), model.names_hint(), source)
-    return replace(model, prior=prior)

@@ -56,7 +56,7 @@ def cli() -> None:
 
     Files and flags use millimetres and degrees. Start with `perigon demo`.
     """
-    from ..model import urdf_links
+    from ..chain_links import urdf_links
 
     urdf_links(None, None)          # each command's own --base-link / --tip-link only
 

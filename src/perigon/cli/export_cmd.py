@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from ._common import urdf_link_options
+from ._links import urdf_link_options
 
 FORMAT_HELP = {
     "urdf": "URDF chain base_link -> link1..linkN -> flange (metres and radians, as URDF requires)",

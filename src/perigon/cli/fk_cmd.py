@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from ._common import urdf_link_options
+from ._links import urdf_link_options
 
 
 @click.command(help="Flange pose of ROBOT (built-in name or robot TOML path) at joint angles --q "

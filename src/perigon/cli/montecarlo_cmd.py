@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from ._common import urdf_link_options
+from ._links import urdf_link_options
 
 
 @click.command(help="Repeat simulate -> calibrate -> validate over --trials seeds in a process pool (or on a Dask "

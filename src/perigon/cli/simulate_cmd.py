@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from ._common import urdf_link_options
+from ._links import urdf_link_options
 
 
 OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.toml", "plan.toml", "nominal.toml",
