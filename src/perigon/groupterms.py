@@ -111,6 +111,11 @@ class JointTerms:
         if not self.size:
             return phi
         need_lever = "compliance" in self.group
+        if need_lever and nominal.convention not in ("dh", "mdh"):
+            from .errors import InputError
+
+            raise InputError("the compliance group is written on DH link frames; this robot is URDF-born: use the "
+                             "geometric model (or the harmonics and drift groups)")
         if need_lever:
             f = chain_frames(nominal.convention, nominal.params, q)        # (n + 1, 3, 4, N)
             o = np.moveaxis(f[:, :, 3, :], 2, 1)                           # (n + 1, N, 3)

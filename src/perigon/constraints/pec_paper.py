@@ -92,6 +92,9 @@ def solve_printed(session, options):
     from ..identify import PAPER_PARAMS, Solution
 
     nominal = session.nominal
+    if nominal.convention not in ("dh", "mdh"):
+        raise InputError("--method pec-paper uses eq. (12), written in DH parameters; this robot is URDF-born: "
+                         "use --method pec or combined")
     if nominal.n_joints != 6:
         raise InputError("--method pec-paper uses eq. (12), defined for 6-joint robots")
     if session.measurements is None or session.rig is None:

@@ -255,7 +255,7 @@ def parameter_rows(model: RobotModel, nominal: RobotModel) -> tuple[list[str], l
         if name not in pnames:
             continue
         k = pnames.index(name)
-        length = RobotModel.is_length(name)
+        length = nominal.is_length(name)
         conv = (lambda v: v) if length else math.degrees
         d = det.get(name, "prior" if name in unident else "data")
         rows.append([name, "mm" if length else "deg", conv(v0[k]), conv(v1[k]), conv(v1[k] - v0[k]),
