@@ -95,3 +95,26 @@ def test_tracker_with_an_unknown_reflector_offset(tmp_path, capsys):
     # TCP fit finds it
     assert val["absolute"]["nominal"]["mean_mm"] > 50
     assert np.allclose(val["registered_tool"]["tool_mm"]["nominal"], (20, -10, 60), atol=1.0)
+
+
+def test_a_prediction_includes_what_the_model_does_not_explain():
+    """Tracker points with 0.2 mm per axis of error no model parameter explains (undeclared in the
+    noise model): the data scatter about 15 times the declared noise, and the predicted error after
+    base and TCP fit takes that scatter in, matching the held-out figure instead of promising the
+    noise floor."""
+    from dataclasses import replace as dc_replace
+
+    sim = simulate(NOMINAL, RIG, errors="random", seed=31)
+    rng = np.random.default_rng(5)
+
+    def spoil(points):
+        return dc_replace(points, xyz=points.xyz + rng.normal(0.0, 0.2, points.xyz.shape))
+
+    ses = Session(nominal=NOMINAL, nominal_id="er3b-c30", rig=sim.world.rig, tracker=spoil(sim.tracker_calibration))
+    held = spoil(sim.tracker)
+    cal = calibrate(ses, "tracker", workspace=(held.q, "held-out points"))
+    pred = cal.extra["predicted"]
+    assert cal.solution.sigma_hat > 5 and pred["unexplained_mm"] > 0.2
+    assert any("does not explain" in n for n in cal.notes)
+    measured = validate(NOMINAL, cal.model, held, calibrated_tool_mm=cal.extra["tracker_tool_mm"]).summary()
+    assert pred["after_tool_mm"] == pytest.approx(measured["registered_tool"]["calibrated"]["rms_mm"], rel=0.3)

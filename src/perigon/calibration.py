@@ -216,8 +216,9 @@ class Calibration:
                                                             "volume in front of its base")
         prior, post = self.robot_covariances()
         floor = noise_floor_mm(nominal, q, self.session.noise)
+        unexplained = self.unexplained_mm(q)
         out = {}
-        for label, extra in (("", floor), ("model_only", 0.0)):
+        for label, extra in (("", math.hypot(floor, unexplained)), ("model_only", 0.0)):
             before = predict(nominal, prior, q, extra)
             after = predict(self.model, post, q, extra)
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
@@ -227,9 +228,27 @@ class Calibration:
                 out[label] = doc
             else:
                 out.update(doc)
-        out.update({"noise_floor_mm": _clean(floor), "workspace": where, "points": int(q.shape[0]),
-                    "prior": (self.prior or Prior()).describe()})
+        out.update({"noise_floor_mm": _clean(floor), "unexplained_mm": _clean(unexplained), "workspace": where,
+                    "points": int(q.shape[0]), "prior": (self.prior or Prior()).describe()})
         return out
+
+    def unexplained_mm(self, q: np.ndarray) -> float:
+        """RMS [mm] of what the model does not explain, seen in the data's own scatter: where the
+        residuals scatter sigma_hat > UNEXPLAINED_SIGMA times more than the noise model says, the
+        excess (sqrt(sigma_hat^2 - 1) times the declared noise at the flange: the robot's
+        repeatability, and the tracker's where tracker rows are fitted) is an error the model misses,
+        which stays after calibration; 0 where the data scatter as the noise model says."""
+        from .predict import noise_floor_mm
+
+        s = self.solution.sigma_hat
+        if self.problem is None or not math.isfinite(s) or s <= UNEXPLAINED_SIGMA:
+            return 0.0
+        noise = self.session.noise
+        if not any(getattr(c, "kind", "") == "tracker" for c in self.problem.constraints):
+            from dataclasses import replace
+
+            noise = replace(noise, tracker_sigma_mm=0.0)
+        return float(math.sqrt(s * s - 1.0) * noise_floor_mm(self.session.nominal, q, noise))
 
     def nuisance(self) -> dict[str, dict]:
         """Estimated nuisance values (file units) per block, for the report and the model file."""
@@ -362,6 +381,8 @@ def _today() -> str:
 
 #: predicted after/before (with the TCP fitted) above which the session is said not to correct the robot
 LITTLE_GAIN = 0.7
+#: data scattering more than this many times the noise model's sigma show an error the model lacks
+UNEXPLAINED_SIGMA = 1.5
 
 
 def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) -> Calibration:
@@ -376,6 +397,10 @@ def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) ->
         q, where = workspace if workspace is not None else (None, None)
         pred = cal.predicted(q, where)
         cal.extra["predicted"] = pred
+        if pred["unexplained_mm"] > 0:
+            cal.notes.append(f"the residuals scatter {cal.solution.sigma_hat:.3g} times more than the noise model says: "
+                             f"about {pred['unexplained_mm']:.3g} mm RMS that the model does not explain (effects it "
+                             "lacks, or a noise model that is too optimistic); the predicted figures include it")
         b, a = pred["model_only"]["before_tool_mm"], pred["model_only"]["after_tool_mm"]
         if b > 0 and a > LITTLE_GAIN * b:
             cal.notes.append(f"this session can hardly correct the robot: the predicted model error after base and "
