@@ -548,6 +548,49 @@ def test_rotation_vector_of_one_matrix_matches_scipy():
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13)
 
 
+def test_batch_rotation_vectors_match_scipy():
+    """The batch IK's rotation error (`rotation_error`, `_rotvec_batch`) is scipy's
+    Rotation.as_rotvec in NumPy passes: every quaternion branch, tiny turns, turns near pi and
+    the half turns about the axes (where the branch choice ties)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(RNG_SEED + 27)
+    axes = rng.normal(size=(600, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 200), rng.uniform(0, 1e-4, 200),
+                             np.pi - rng.uniform(0, 1e-6, 200)])
+    mats = np.concatenate((Rotation.from_rotvec(axes * angles[:, None]).as_matrix(),
+                           [np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])]))
+    expected = Rotation.from_matrix(mats).as_rotvec()
+    np.testing.assert_allclose(kin._rotvec_batch(mats), expected, rtol=0, atol=1e-13)
+    other = Rotation.random(50, random_state=3).as_matrix()
+    np.testing.assert_allclose(kin.rotation_error(other @ mats[:50], mats[:50]),
+                               Rotation.from_matrix(other).as_rotvec(), rtol=0, atol=1e-12)
+
+
+def test_batch_ik_answers_do_not_depend_on_the_batch():
+    """The batch IK iterates only the poses not yet converged: a pose gets the same answer,
+    success and residual alone (with one twin, so that the batch code runs) as among many
+    others, reachable or not, that take many more iterations. (Restarts draw their random
+    starts for all the failed poses of a batch at once, so they are left out here.)"""
+    rng = np.random.default_rng([RNG_SEED, 28])
+    params = random_params(rng)
+    limits = np.tile([-3.0, 3.0], (6, 1))
+    q_true = rng.uniform(-1.5, 1.5, (40, 6))
+    target = kin.forward("dh", params, q_true)
+    target[::7, :3, 3] += 5000.0                              # unreachable: every restart runs
+    q0 = q_true + rng.normal(0, 0.3, q_true.shape)
+    many = kin.inverse("dh", params, target, q0, limits, restarts=0)
+    assert not many.success[::7].any() and many.success.sum() >= 25
+    for i in range(0, 40, 3):
+        few = kin.inverse("dh", params, target[[i, i]], q0[[i, i]], limits, restarts=0)
+        assert few.success[0] == many.success[i]
+        if few.success[0]:
+            np.testing.assert_allclose(few.q[0], many.q[i], rtol=0, atol=1e-9)
+        else:
+            assert few.position_error_mm[0] == pytest.approx(many.position_error_mm[i], rel=1e-6)
+
+
 @pytest.mark.parametrize("convention", CONVENTIONS)
 def test_one_pose_ik_is_the_batch_iteration(convention):
     """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here

@@ -504,10 +504,44 @@ def frame_from_z(z_axis: np.ndarray, roll: np.ndarray | float, x_ref=(1.0, 0.0, 
 
 
 def rotation_error(r_target: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """World-frame rotation vectors (N, 3) [rad] that turn r (N, 3, 3) into r_target."""
-    from scipy.spatial.transform import Rotation
+    """World-frame rotation vectors (N, 3) [rad] that turn r (N, 3, 3) into r_target (rotations)."""
+    return _rotvec_batch(r_target @ np.swapaxes(r, 1, 2))
 
-    return Rotation.from_matrix(r_target @ np.swapaxes(r, 1, 2)).as_rotvec()
+
+def _rotvec_batch(m: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) [rad] of rotation matrices m (N, 3, 3): scipy's
+    Rotation.from_matrix(m).as_rotvec() for orthonormal m (the same quaternion branches, Markley
+    2008, as `_rotvec_scalar`), in a few NumPy passes instead of scipy's checks and copies."""
+    m = np.asarray(m, dtype=float)
+    big_n = m.shape[0]
+    diag = m[:, [0, 1, 2], [0, 1, 2]]
+    trace = diag.sum(axis=1)
+    choice = np.argmax(np.concatenate((diag, trace[:, None]), axis=1), axis=1)
+    quat = np.empty((big_n, 4))
+    quat[:, 0] = m[:, 2, 1] - m[:, 1, 2]
+    quat[:, 1] = m[:, 0, 2] - m[:, 2, 0]
+    quat[:, 2] = m[:, 1, 0] - m[:, 0, 1]
+    quat[:, 3] = 1.0 + trace
+    for i in range(3):
+        rows = np.flatnonzero(choice == i)
+        if rows.size == 0:
+            continue
+        j, k = (i + 1) % 3, (i + 2) % 3
+        mm = m[rows]
+        quat[rows, i] = 1.0 - trace[rows] + 2.0 * mm[:, i, i]
+        quat[rows, j] = mm[:, j, i] + mm[:, i, j]
+        quat[rows, k] = mm[:, k, i] + mm[:, i, k]
+        quat[rows, 3] = mm[:, k, j] - mm[:, j, k]
+    norm = np.sqrt(np.einsum("ij,ij->i", quat, quat))
+    norm = np.where(quat[:, 3] < 0.0, -norm, norm)
+    quat /= norm[:, None]
+    vec = quat[:, :3]
+    angle = 2.0 * np.arctan2(np.sqrt(np.einsum("ij,ij->i", vec, vec)), quat[:, 3])
+    small = angle <= 1e-3
+    a2 = angle * angle
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(0.5 * angle))
+    return scale[:, None] * vec
 
 
 @dataclass(frozen=True)
@@ -594,37 +628,40 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
     total_iter = 0
 
     def solve(q: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, int]:
+        # only the poses not yet converged are iterated: a converged pose takes no step, so its q,
+        # error and cost stay as they are (the batch's answers do not depend on which poses share it)
         lam = np.full(idx.size, 1e-2)
         tgt = target[idx]
         err, e_p, e_r = _pose_error_fn(forward_fn, tgt, q, length_scale_mm)
         cost = np.einsum("ij,ij->i", err, err)
+        active = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)))
         it = 0
         for it in range(1, max_iter + 1):
-            done = (e_p < tol_mm) & (e_r < tol_rad)
-            if done.all():
+            if active.size == 0:
                 break
-            jac = jacobian_fn(q)
+            q_a, err_a = q[active], err[active]
+            jac = jacobian_fn(q_a)
             jac[:, 3:] *= length_scale_mm
             jjt = jac @ np.swapaxes(jac, 1, 2)
             # damping lam^2, and never below 1e-12 of the largest diagonal entry: at an exact
             # singularity lam^2 alone (down to 1e-12) vanishes in rounding against entries ~1e6
             # and the solve below fails with "Singular matrix"
             floor = 1e-12 * jjt[:, range(6), range(6)].max(axis=1)
-            jjt[:, range(6), range(6)] += np.maximum(lam ** 2, floor)[:, None]
-            step = np.einsum("nji,nj->ni", jac, np.linalg.solve(jjt, err[:, :, None])[:, :, 0])
+            jjt[:, range(6), range(6)] += np.maximum(lam[active] ** 2, floor)[:, None]
+            step = np.einsum("nji,nj->ni", jac, np.linalg.solve(jjt, err_a[:, :, None])[:, :, 0])
             big = np.abs(step).max(axis=1, keepdims=True)
             step *= np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))
-            q_new = q + np.where(done[:, None], 0.0, step)
+            q_new = q_a + step
             if lo is not None:
                 q_new = np.clip(q_new, lo, hi)
-            err_n, e_p_n, e_r_n = _pose_error_fn(forward_fn, tgt, q_new, length_scale_mm)
+            err_n, e_p_n, e_r_n = _pose_error_fn(forward_fn, tgt[active], q_new, length_scale_mm)
             cost_n = np.einsum("ij,ij->i", err_n, err_n)
-            better = cost_n <= cost
-            q = np.where(better[:, None], q_new, q)
-            err = np.where(better[:, None], err_n, err)
-            e_p, e_r, cost = (np.where(better, e_p_n, e_p), np.where(better, e_r_n, e_r),
-                              np.where(better, cost_n, cost))
-            lam = np.where(better, np.maximum(lam * 0.3, 1e-3), lam * 10.0)
+            better = cost_n <= cost[active]
+            took = active[better]
+            q[took], err[took] = q_new[better], err_n[better]
+            e_p[took], e_r[took], cost[took] = e_p_n[better], e_r_n[better], cost_n[better]
+            lam[active] = np.where(better, np.maximum(lam[active] * 0.3, 1e-3), lam[active] * 10.0)
+            active = active[~((e_p[active] < tol_mm) & (e_r[active] < tol_rad))]
         return q, it
 
     idx = np.arange(big_n)
