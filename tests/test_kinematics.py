@@ -236,6 +236,7 @@ def test_forward_blocks_agree_with_unblocked_frames(convention, monkeypatch):
     q = rng.uniform(-np.pi, np.pi, (53, 6))
     expected = kin.chain_frames(convention, params, q)[-1].transpose(2, 0, 1)
     monkeypatch.setattr(kin, "FK_BLOCK", 10)
+    monkeypatch.setattr(kin, "MEMO_MAX_N", 0)           # the blocked batch path, not the memo's frames
     got = kin.forward(convention, params, q)
     np.testing.assert_allclose(got[:, :3, :], expected, atol=1e-10)
     np.testing.assert_array_equal(got[:, 3], np.tile([0, 0, 0, 1.0], (53, 1)))
@@ -417,6 +418,7 @@ def test_jacobian_blocks_agree_with_one_block(convention, monkeypatch):
     pj, jj = kin.param_jacobian(convention, params, q), kin.joint_jacobian(convention, params, q)
     frames = kin.chain_frames(convention, params, q)
     monkeypatch.setattr(kin, "JAC_BLOCK", 5)
+    monkeypatch.setattr(kin, "MEMO_MAX_N", 0)           # computed again in small blocks, not remembered
     # small blocks take cos/sin from libm, the whole batch from the half-angle tangent: 1 ulp apart
     np.testing.assert_allclose(kin.param_jacobian(convention, params, q), pj, rtol=0, atol=1e-12)
     np.testing.assert_allclose(kin.param_jacobian(convention, params, q, frames), pj, rtol=0, atol=1e-12)
@@ -426,6 +428,33 @@ def test_jacobian_blocks_agree_with_one_block(convention, monkeypatch):
         kin.param_jacobian(convention, params, q, frames[..., :3])
 
 
+@pytest.mark.parametrize("convention", CONVENTIONS)
+def test_memo_gives_what_the_kinematics_compute(convention, monkeypatch):
+    """Small batches keep their poses, frames and parameter Jacobian (`kinematics._memo`): a repeat
+    gives the same numbers, bit for bit, as computing afresh (memo off); callers get copies they
+    may change; other joints or a table changed in place are computed anew."""
+    rng = np.random.default_rng([RNG_SEED, 29, CONVENTIONS.index(convention)])
+    params = random_params(rng)
+    q = rng.uniform(-np.pi, np.pi, (37, 6))
+    pj = kin.param_jacobian(convention, params, q)       # the Jacobian first, then the poses from its frames
+    fk = kin.forward(convention, params, q)
+    with monkeypatch.context() as m:
+        m.setattr(kin, "MEMO_MAX_N", 0)
+        fresh_fk, fresh_pj = kin.forward(convention, params, q), kin.param_jacobian(convention, params, q)
+    np.testing.assert_array_equal(fk, fresh_fk)
+    np.testing.assert_array_equal(pj, fresh_pj)
+    fk[:] = 0.0
+    pj[:] = 0.0
+    np.testing.assert_array_equal(kin.forward(convention, params, q.copy()), fresh_fk)
+    np.testing.assert_array_equal(kin.param_jacobian(convention, params, q.copy()), fresh_pj)
+    q[3, 2] += 0.1
+    assert not np.allclose(kin.forward(convention, params, q)[3], fresh_fk[3])
+    params[1, kin.D] += 1.0
+    assert not np.allclose(kin.param_jacobian(convention, params, q)[3], fresh_pj[3])
+
+
+# ----------------------------------------------------------------------------------------------
+# inverse kinematics
 # ----------------------------------------------------------------------------------------------
 # inverse kinematics
 

@@ -46,12 +46,6 @@ EXACT_TRIG_MAX = 128
 CHAIN_CACHE_SIZE = 64
 
 
-def _rot_xy(alpha: float, beta: float) -> np.ndarray:
-    """Rx(alpha) Ry(beta), (3, 3)."""
-    ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
-    return np.array([[cb, 0.0, sb], [sa * sb, ca, -sa * cb], [-ca * sb, sa, ca * cb]])
-
-
 @dataclass(frozen=True, eq=False)
 class _Chain:
     """Everything about one parameter table that does not depend on the joint angles.
@@ -72,27 +66,44 @@ class _Chain:
     screw_links: np.ndarray          # (5, n) link whose frame holds each parameter's screw axis
     screw_columns: np.ndarray        # (5, n) and the column (x, y, z) of that frame; link n + 1: none
     lever_links: np.ndarray          # (5, n) link whose origin the screw axis passes through
+    cos_beta: np.ndarray | None      # (n, 1) cos(beta), sin(beta) where some beta is not zero, else None
+    sin_beta: np.ndarray | None
 
 
 def _build_chain(convention: str, params: np.ndarray) -> _Chain:
     params = params.copy()
     params.setflags(write=False)
-    factors = np.zeros((params.shape[0], 4, 4))
-    joints = []
-    for j, (a, alpha, d, theta, beta) in enumerate(params.tolist()):
-        r = _rot_xy(alpha, beta)
-        factors[j, :3, :3] = r
+    factors, joints = [], []
+    for a, alpha, d, theta, beta in params.tolist():   # Python floats: NumPy scalars are far slower
+        ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
+        r00, r02 = cb, sb                              # Rx(alpha) Ry(beta), written out
+        r10, r11, r12 = sa * sb, ca, -sa * cb
+        r20, r21, r22 = -ca * sb, sa, ca * cb
         if convention == "dh":
-            factors[j, :3, 3] = (a, 0.0, d)
-        else:
-            factors[j, :3, 3] = (a, 0.0, 0.0) + d * r[:, 2]
-        factors[j, 3, 3] = 1.0
-        rf = r.tolist()                            # Python floats: NumPy scalars are far slower
-        joints.append((theta, a, d, beta == 0.0, rf[1][1], rf[2][1],
-                       rf[0][0], rf[1][0], rf[2][0], rf[0][2], rf[1][2], rf[2][2]))
+            tx, ty, tz = a, 0.0, d
+        else:                                          # (a, 0, 0) + d r[:, 2]
+            tx, ty, tz = a + d * r02, 0.0 + d * r12, 0.0 + d * r22
+        factors.append(((r00, 0.0, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), (0.0, 0.0, 0.0, 1.0)))
+        joints.append((theta, a, d, beta == 0.0, r11, r21, r00, r10, r20, r02, r12, r22))
+    factors = np.array(factors, dtype=float).reshape(params.shape[0], 4, 4)
     factors.setflags(write=False)
     theta = params[:, THETA:THETA + 1]
-    n = params.shape[0]
+    links, columns, levers = _screws(convention, params.shape[0])
+    beta = params[:, BETA:BETA + 1]
+    has_beta = bool(np.any(beta))
+    return _Chain(convention, params.shape[0], params, -theta, -0.5 * theta, factors, tuple(joints),
+                  links, columns, levers, np.cos(beta) if has_beta else None, np.sin(beta) if has_beta else None)
+
+
+_SCREWS: dict[tuple[str, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _screws(convention: str, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(screw_links, screw_columns, lever_links) of `_Chain` (5, n) each: they depend on the
+    convention and the number of joints only (cached, read-only)."""
+    hit = _SCREWS.get((convention, n))
+    if hit is not None:
+        return hit
     j = np.arange(n)
     none = np.full(n, n + 1)                       # the all-zero frame after the last link
     if convention == "dh":   # alpha: x_j (through o_j), theta: z_{j-1} (o_{j-1}), beta: y_j (o_j)
@@ -103,9 +114,11 @@ def _build_chain(convention: str, params: np.ndarray) -> _Chain:
         links = (none, j, none, j + 1, none)
         columns = (0, 0, 0, 2, 0)
         levers = (j + 1, j, j + 1, j + 1, j + 1)
-    screw_columns = np.array([np.full(n, c) for c in columns])
-    return _Chain(convention, n, params, -theta, -0.5 * theta, factors, tuple(joints),
-                  np.array(links), screw_columns, np.array(levers))
+    out = (np.array(links), np.array([np.full(n, c) for c in columns]), np.array(levers))
+    for v in out:
+        v.setflags(write=False)
+    _SCREWS[(convention, n)] = out
+    return out
 
 
 _CHAINS: dict[tuple, _Chain] = {}
@@ -209,6 +222,46 @@ def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
 
 
 _IDENTITY34 = np.eye(3, 4)
+
+#: batches up to this many configurations keep their link frames, flange poses and parameter
+#: Jacobian in a small memo (`_memo`): a calibration evaluates the same robot at the same joints
+#: many times (every step that moves only the nuisance unknowns, the identifiability checks), and
+#: its constraints ask for the poses and then the Jacobian of the same joints
+MEMO_MAX_N = 512
+MEMO_SIZE = 8
+
+
+class _MemoEntry:
+    """What `forward` and `param_jacobian` computed for one (parameter table, joints) pair."""
+
+    __slots__ = ("chain", "frames", "poses", "param_jacobian")
+
+    def __init__(self, chain: _Chain):
+        self.chain = chain
+        self.frames: np.ndarray | None = None           # (n + 1, N, 3, 4), from `_frames`
+        self.poses: np.ndarray | None = None            # (N, 4, 4)
+        self.param_jacobian: np.ndarray | None = None   # (N, 6, 5n)
+
+
+_MEMO: dict[tuple, _MemoEntry] = {}
+
+
+def _memo(chain: _Chain, q: np.ndarray) -> _MemoEntry:
+    """The memo entry of a (small) batch: keyed by the chain (one per parameter table, see
+    `_chain`) and the bytes of q, so that equal joints hit whatever array holds them; callers get
+    copies of what it holds. The oldest entry goes when the memo is full."""
+    key = (id(chain), q.shape, q.tobytes())
+    entry = _MEMO.get(key)
+    if entry is not None and entry.chain is chain:
+        return entry
+    entry = _MemoEntry(chain)
+    while len(_MEMO) >= MEMO_SIZE:
+        try:
+            del _MEMO[next(iter(_MEMO))]
+        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+            break
+    _MEMO[key] = entry
+    return entry
 
 
 
@@ -367,7 +420,18 @@ def forward(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
             return np.array(_pose_scalar(chain, q[0].tolist()), dtype=float).reshape(1, 4, 4)
         except ValueError:                          # math.cos(inf): let NumPy give nan
             pass
-    return _forward_batch(chain, q)
+    if q.shape[0] > MEMO_MAX_N:
+        return _forward_batch(chain, q)
+    entry = _memo(chain, q)
+    if entry.poses is None:
+        if entry.frames is None:
+            entry.frames = _frames(chain, q)
+        poses = np.empty((q.shape[0], 4, 4))
+        poses[:, :3] = entry.frames[-1]
+        poses[:, 3, :3] = 0.0
+        poses[:, 3, 3] = 1.0
+        entry.poses = poses
+    return entry.poses.copy()
 
 
 def forward_single(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -405,9 +469,19 @@ def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
     """
     chain = _chain(convention, params)
     q = _joint_vectors(q, chain.n)
+    entry = None
+    if frames is None and 1 < q.shape[0] <= MEMO_MAX_N:
+        entry = _memo(chain, q)
+        if entry.param_jacobian is not None:
+            return entry.param_jacobian.copy()
+        if entry.frames is None:
+            entry.frames = _frames(chain, q)
+        frames = entry.frames.transpose(0, 2, 3, 1)
     out = np.empty((q.shape[0], 6, 5 * chain.n))
     for sl, f in _frame_blocks(chain, q, frames):
         _param_jacobian_block(chain, f, out[sl])
+    if entry is not None:
+        entry.param_jacobian = out.copy()
     return out
 
 
@@ -417,7 +491,7 @@ def _frame_blocks(chain: _Chain, q: np.ndarray, frames: np.ndarray | None):
     to memory."""
     big_n = q.shape[0]
     if frames is not None:
-        frames = np.asarray(frames, dtype=float)
+        frames = np.asarray(frames, dtype=float)     # (a view of the memo's frames needs no copy)
         if frames.shape != (chain.n + 1, 3, 4, big_n):
             raise ValueError(f"frames must have shape {(chain.n + 1, 3, 4, big_n)}, got {frames.shape}")
     size = min(JAC_BLOCK, big_n)
@@ -435,30 +509,56 @@ def _frame_blocks(chain: _Chain, q: np.ndarray, frames: np.ndarray | None):
 
 def _param_jacobian_block(chain: _Chain, f: np.ndarray, out: np.ndarray) -> None:
     """`param_jacobian` of one block: SoA frames f (n + 2, 3, 4, m) from `_frame_blocks` -> out (m, 6, 5n)."""
+    if chain.convention == "dh":
+        _param_jacobian_block_dh(chain, f, out)
+        return
     n, big_n = chain.n, f.shape[-1]
     by_row = f.transpose(1, 0, 2, 3)                           # (component, link, column, N)
     lever = (f[-2, :, 3] - f[:, :, 3]).transpose(1, 0, 2)      # tip - link origins (3, n + 2, N)
     axes = by_row[:, chain.screw_links, chain.screw_columns]   # (3, kind, joint, N); a, d: zero
     levers = lever[:, chain.lever_links]
-    if chain.convention == "dh":
-        beta = chain.params[:, BETA]
-        if np.any(beta):                                       # alpha turns about x after Ry(beta)
-            x_m = axes[:, ALPHA]
-            x_m *= np.cos(beta)[:, None]
-            x_m += np.sin(beta)[:, None] * by_row[:, 1:n + 1, 2]
-        along_a, along_d = axes[:, ALPHA], axes[:, THETA]      # a along x_m, d along z_{j-1}
-    else:
-        z, x_prev = by_row[:, 1:n + 1, 2], by_row[:, :n, 0]
-        # Ry(beta) turns about y' = z_j x x_{j-1} / cos(beta), through o_j - d_j z_j
-        _cross_into(z, x_prev, axes[:, BETA], np.empty((n, big_n)))
-        axes[:, BETA] /= np.cos(chain.params[:, BETA])[:, None]
-        levers[:, BETA] += chain.params[:, D][:, None] * z
-        along_a, along_d = axes[:, ALPHA], z                   # a along x_{j-1}, d along z_j
+    z, x_prev = by_row[:, 1:n + 1, 2], by_row[:, :n, 0]
+    # Ry(beta) turns about y' = z_j x x_{j-1} / cos(beta), through o_j - d_j z_j
+    _cross_into(z, x_prev, axes[:, BETA], np.empty((n, big_n)))
+    axes[:, BETA] /= np.cos(chain.params[:, BETA])[:, None]
+    levers[:, BETA] += chain.params[:, D][:, None] * z
+    along_a, along_d = axes[:, ALPHA], z                       # a along x_{j-1}, d along z_j
     jac = np.empty((6, 5, n, big_n))                           # row, kind, joint, configuration
     jac[3:] = axes
     _cross_into(axes, levers, jac[:3], np.empty((5, n, big_n)))
     jac[:3, A] = along_a
     jac[:3, D] = along_d
+    out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
+
+
+def _param_jacobian_block_dh(chain: _Chain, f: np.ndarray, out: np.ndarray) -> None:
+    """`_param_jacobian_block` for standard DH. Every rotational screw is an axis of a link frame
+    (theta_j: z_{j-1} through o_{j-1}; alpha_j: x_j, beta_j: y_j, both through o_j), so one cross
+    product of every frame's three axes with its lever (tip - origin) gives them all, with no
+    gather of axes and levers; a joint's alpha with a beta turns about x_j cos(beta) + z_j sin(beta)."""
+    n, big_n = chain.n, f.shape[-1]
+    by_row = f.transpose(1, 0, 2, 3)                                   # (component, link, column, N)
+    axes = by_row[:, :n + 1, :3]                                       # (3, n + 1, axis, N)
+    lever = (f[n, :, 3] - f[:n + 1, :, 3]).transpose(1, 0, 2)[:, :, None]   # (3, n + 1, 1, N)
+    screw = np.empty((3, n + 1, 3, big_n))                             # axis x lever
+    _cross_into(axes, lever, screw, np.empty((n + 1, 3, big_n)))
+    jac = np.empty((6, 5, n, big_n))                                   # row, kind, joint, configuration
+    jac[3:, THETA] = axes[:, :n, 2]
+    jac[:3, THETA] = screw[:, :n, 2]
+    jac[:3, D] = axes[:, :n, 2]
+    jac[3:, A] = 0.0
+    jac[3:, D] = 0.0
+    if chain.cos_beta is not None:
+        x_m = axes[:, 1:, 0] * chain.cos_beta
+        x_m += chain.sin_beta * axes[:, 1:, 2]
+        jac[3:, ALPHA] = x_m
+        _cross_into(x_m, lever[:, 1:, 0], jac[:3, ALPHA], np.empty((n, big_n)))
+    else:
+        jac[3:, ALPHA] = axes[:, 1:, 0]
+        jac[:3, ALPHA] = screw[:, 1:, 0]
+    jac[:3, A] = jac[3:, ALPHA]
+    jac[3:, BETA] = axes[:, 1:, 1]
+    jac[:3, BETA] = screw[:, 1:, 1]
     out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
 
