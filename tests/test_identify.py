@@ -7,7 +7,8 @@ import pytest
 from perigon.calibrate import Session, build_constraints, calibrate
 from perigon.constraints.base import ROBOT
 from perigon.errors import InputError
-from perigon.identify import PAPER_PARAMS, Problem, default_candidates, parse_params, select_parameters
+from perigon.identify import (PAPER_PARAMS, Problem, default_candidates, parse_params, select_nuisance,
+                              select_parameters)
 from perigon.model import load_robot
 from perigon.rig import default_rig
 from perigon.sim.run import simulate
@@ -185,6 +186,21 @@ def test_selection_orders_nuisance_blocks_first(noisy):
     assert sel.kept[frame].all()
     assert not sel.kept[problem.names.index("theta1")]
     assert all(problem.block_of[k] == ROBOT or sel.kept[k] or not problem.free0[k] for k in range(problem.n))
+
+
+@pytest.mark.parametrize("method", ["pec", "radius", "tracker", "combined"])
+def test_the_nuisance_step_selects_what_the_full_selection_selects(noisy, method):
+    """calibrate's first step fits the nuisance the data determine (`select_nuisance`): the same
+    columns as the nuisance part of `select_parameters`, which also finds the robot's (on these
+    vertical beams pec and radius see none of their free nuisance, the laser mounting)."""
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints(method, ses), default_candidates(NOMINAL))
+    is_robot = np.array([b == ROBOT for b in problem.block_of])
+    full = select_parameters(problem).kept
+    nuisance = select_nuisance(problem)
+    np.testing.assert_array_equal(nuisance, full & ~is_robot)
+    assert not nuisance[is_robot].any()
+    assert nuisance.any() == (method in ("tracker", "combined"))
 
 
 def test_parse_params():

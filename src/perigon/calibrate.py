@@ -33,7 +33,7 @@ from .calibration import Calibration, calibrated_model, finish, nominal_of  # no
 from .constraints.base import ROBOT, Method
 from .errors import InputError
 from .identify import (DEFAULT_THRESHOLD, LOSSES, Problem, default_candidates, parse_params, prior_vector,
-                       resolve_prior, select_parameters, solve)
+                       resolve_prior, select_nuisance, select_parameters, solve)
 from .registry import REGISTRY, method_named
 from .session import Session, load_session  # noqa: F401  (the public names)
 
@@ -99,7 +99,7 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     is_robot = np.array([b == ROBOT for b in problem.block_of])
     # 1. the nuisance the data determine, fitted with the robot at nominal (an unseen nuisance
     #    unknown would run away along its null direction, so only those the data see are fitted)
-    seen = select_parameters(problem, threshold=threshold, forced=listed).kept & ~is_robot
+    seen = select_nuisance(problem, threshold=threshold)
     before = solve(problem, seen, loss=loss, f_scale=F_SCALE)
     # 2. what the data determine, in words, at that point; the prior
     selection = select_parameters(problem, before.x, threshold=threshold, forced=listed)

@@ -56,6 +56,7 @@ class Calibration:
         std = self.robot_std()
         prior = self.prior.sd(nominal) if self.prior is not None else None
         unident = set(self.unidentifiable())
+        det = self.determination() if prior is not None else {}
         rows = []
         for name in self.candidates:
             k = names.index(name)
@@ -68,7 +69,7 @@ class Calibration:
                    "status": "unidentifiable" if name in unident else "identified"}
             if prior is not None:
                 row["prior_std"] = _clean(conv(prior[k]))
-                row["determined_by"] = self.determination().get(name, "prior")
+                row["determined_by"] = det.get(name, "prior")
                 if row["determined_by"] == "data and prior":
                     row["status"] = "partly identified"
             else:
@@ -206,7 +207,7 @@ class Calibration:
         and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
         alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
         frame and TCP fitted; after_absolute_mm: neither."""
-        from .predict import default_workspace, noise_floor_mm, predict
+        from .predict import default_workspace, from_mean_squares, mean_squares, noise_floor_mm
 
         nominal = self.session.nominal
         if q is None and self.session.tracker is not None:
@@ -218,9 +219,9 @@ class Calibration:
         floor = noise_floor_mm(nominal, q, self.session.noise)
         unexplained = self.unexplained_mm(q)
         out = {}
+        before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q)
         for label, extra in (("", math.hypot(floor, unexplained)), ("model_only", 0.0)):
-            before = predict(nominal, prior, q, extra)
-            after = predict(self.model, post, q, extra)
+            before, after = from_mean_squares(before_sq, extra), from_mean_squares(after_sq, extra)
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
                    "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),
                    "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm)}
@@ -323,6 +324,7 @@ class Calibration:
         """The [calibration] table written into the model file."""
         nominal = self.session.nominal
         nominal_doc = nominal.to_toml_dict()
+        rows = self.robot_rows()
         table = {
             "method": self.method,
             "nominal": self.session.nominal_id if self.session.nominal_id in builtin_names() else nominal.name,
@@ -336,7 +338,7 @@ class Calibration:
             "identified": self.identified_names(),
             "partly_identified": self.partly_identified_names(),
             "unidentifiable": self.unidentifiable(),
-            "std": {r["name"]: r["std"] for r in self.robot_rows() if r["std"] is not None},
+            "std": {r["name"]: r["std"] for r in rows if r["std"] is not None},
             "std_units": "mm for a and d, degrees for alpha, theta and beta",
             "reasons": {n: r for n, r in self.dropped()},
             "nominal_convention": nominal_doc["convention"],
@@ -352,8 +354,8 @@ class Calibration:
             table["threshold"] = self.selection.threshold
         if self.prior is not None:
             table["prior"] = self.prior.as_dict()
-            table["prior_std"] = {r["name"]: r["prior_std"] for r in self.robot_rows()}
-            table["determined_by"] = {r["name"]: r["determined_by"] for r in self.robot_rows()}
+            table["prior_std"] = {r["name"]: r["prior_std"] for r in rows}
+            table["determined_by"] = {r["name"]: r["determined_by"] for r in rows}
         nuis = self.nuisance()
         if nuis:
             table["nuisance"] = nuis

@@ -342,30 +342,7 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
     candidate: one the data cannot determine is held at its nominal value (never left free to
     wander along a null direction) and the reason says that it was listed. The physical reasons come
     from the constraints (`Problem.nulls`)."""
-    x = problem.x0 if x is None else x
-    _, jac = problem.evaluate(x)
-    jac *= problem.typical[None, :]
-    # every quantity below (pivots, projections, signals) depends only on J^T J: work on the
-    # triangular factor of J (n rows) instead of J itself (m rows, a session's many poses)
-    js = np.linalg.qr(jac, mode="r") if jac.shape[0] > jac.shape[1] else jac
-    del jac
-    free = problem.free0.copy()
-    is_robot = np.array([b == ROBOT for b in problem.block_of])
-    kept = np.zeros(problem.n, dtype=bool)
-    pivots: dict[str, float] = {}
-    dropped: list[tuple[str, str]] = []
-    col_norm = np.linalg.norm(js, axis=0)
-    scale_ref = col_norm[free].max() if free.any() else 1.0
-    # 1. nuisance blocks first
-    nuis = np.flatnonzero(free & ~is_robot)
-    perm, diag, ok = identifiable(js[:, nuis], threshold, scale_ref)
-    for p, d in zip(perm, diag):
-        k = nuis[p]
-        pivots[problem.names[k]] = float(d)
-        if ok[p]:
-            kept[k] = True
-        else:
-            dropped.append((problem.names[k], _nuisance_reason(problem.names[k], d, threshold)))
+    js, free, is_robot, kept, pivots, dropped, scale_ref = _select_nuisance(problem, x, threshold)
     # 2. robot parameters, with the kept nuisance part projected out
     base = js[:, kept]
     if base.shape[1]:
@@ -401,6 +378,43 @@ def select_parameters(problem: Problem, x: np.ndarray | None = None, *, threshol
     sv = np.linalg.svd(js[:, free], compute_uv=False) if free.any() else np.zeros(0)
     return Selection(kept=kept, pivots=pivots, dropped=dropped,
                      directions=directions, threshold=threshold, singular_values=sv, causes=causes)
+
+
+def select_nuisance(problem: Problem, x: np.ndarray | None = None, *, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+    """(n,) bool: the free nuisance columns the data determine at ``x`` (default: the nominal
+    start): the nuisance part of `select_parameters` (the same test, the same answer), without
+    the robot parameters and their words, for a step that fits the nuisance alone."""
+    return _select_nuisance(problem, x, threshold)[3]
+
+
+def _select_nuisance(problem: Problem, x: np.ndarray | None, threshold: float):
+    """The first step of `select_parameters`: the scaled triangular factor of the Jacobian at x and
+    the nuisance blocks chosen first. Returns (js, free, is_robot, kept, pivots, dropped, scale_ref)."""
+    x = problem.x0 if x is None else x
+    _, jac = problem.evaluate(x)
+    jac *= problem.typical[None, :]
+    # every quantity below (pivots, projections, signals) depends only on J^T J: work on the
+    # triangular factor of J (n rows) instead of J itself (m rows, a session's many poses)
+    js = np.linalg.qr(jac, mode="r") if jac.shape[0] > jac.shape[1] else jac
+    del jac
+    free = problem.free0.copy()
+    is_robot = np.array([b == ROBOT for b in problem.block_of])
+    kept = np.zeros(problem.n, dtype=bool)
+    pivots: dict[str, float] = {}
+    dropped: list[tuple[str, str]] = []
+    col_norm = np.linalg.norm(js, axis=0)
+    scale_ref = col_norm[free].max() if free.any() else 1.0
+    # 1. nuisance blocks first
+    nuis = np.flatnonzero(free & ~is_robot)
+    perm, diag, ok = identifiable(js[:, nuis], threshold, scale_ref)
+    for p, d in zip(perm, diag):
+        k = nuis[p]
+        pivots[problem.names[k]] = float(d)
+        if ok[p]:
+            kept[k] = True
+        else:
+            dropped.append((problem.names[k], _nuisance_reason(problem.names[k], d, threshold)))
+    return js, free, is_robot, kept, pivots, dropped, scale_ref
 
 
 def _nuisance_reason(name: str, pivot: float, threshold: float) -> str:

@@ -17,6 +17,7 @@ date, statistics). Files hold mm and degrees; the model holds mm and radians.
 """
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -178,8 +179,14 @@ def _num(x: float) -> float:
 
 def builtin_names() -> list[str]:
     """Names of the robots shipped with perigon."""
-    return sorted(p.name[:-5] for p in resources.files("perigon.robots").iterdir()
-                  if p.name.endswith(".toml"))
+    return list(_builtin_names())
+
+
+@functools.lru_cache(maxsize=1)
+def _builtin_names() -> tuple[str, ...]:
+    """The installed package's robot files do not change while it runs: listed once."""
+    return tuple(sorted(p.name[:-5] for p in resources.files("perigon.robots").iterdir()
+                        if p.name.endswith(".toml")))
 
 
 def model_from_dict(doc: dict[str, Any], source: str = "<robot>") -> RobotModel:

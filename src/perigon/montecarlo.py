@@ -10,6 +10,7 @@ written.
 """
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Iterable
@@ -58,13 +59,12 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     """One trial: rows (one per method) of registered validation figures."""
     from .calibrate import Session, calibrate
     from .experiments import PSD_ONLY
-    from .model import load_robot
     from .plan import load_plan
     from .rig import default_rig, load_rig
     from .sim.run import simulate
     from .validate import stats, validate
 
-    nominal = load_robot(spec.robot)
+    nominal = _nominal(spec.robot)
     rig = spec.rig or (load_rig(spec.rig_path) if spec.rig_path else default_rig())
     plan = spec.plan or (load_plan(spec.plan_path, n_placements=len(rig.placements)) if spec.plan_path else None)
     sim = simulate(nominal, rig, errors=spec.errors, sets=spec.sets, seed=spec.seed,
@@ -89,6 +89,15 @@ def run_trial(spec: TrialSpec) -> list[dict]:
                      "after_tool_max_mm": after_t.max_mm,
                      "reduction_tool_pct": 100.0 * (1.0 - after_t.mean_mm / before_t.mean_mm)})
     return rows
+
+
+@functools.lru_cache(maxsize=4)
+def _nominal(robot: str):
+    """The nominal robot of a trial, read once per process: every trial then predicts and checks
+    with the same model object, whose per-model constants and caches it keeps."""
+    from .model import load_robot
+
+    return load_robot(robot)
 
 
 def _init_worker() -> None:

@@ -31,14 +31,45 @@ DEFAULT_WORKSPACE_SEED = 9
 
 def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POINTS,
                       seed: int = DEFAULT_WORKSPACE_SEED) -> np.ndarray:
-    """Joint vectors (N, n) [rad] spread over the robot's working volume in front of its base."""
+    """Joint vectors (N, n) [rad] spread over the robot's working volume in front of its base
+    (kept for the same model object, whose table and limits are compared: every calibration of a
+    session without tracker points predicts over it)."""
     from .sim.tracker import sample_configurations
 
-    return sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
+    key = (id(nominal), n_points, seed)
+    table = (nominal.convention, nominal.params.tobytes(), np.asarray(nominal.limits, dtype=float).tobytes())
+    hit = _WORKSPACES.get(key)
+    if hit is not None and hit[0] is nominal and hit[1] == table:
+        return hit[2].copy()
+    q = sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
+    while len(_WORKSPACES) >= PROJECTED_CACHE_SIZE:
+        try:
+            del _WORKSPACES[next(iter(_WORKSPACES))]
+        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+            break
+    _WORKSPACES[key] = (nominal, table, q.copy())
+    return q
+
+
+_WORKSPACES: dict[tuple, tuple] = {}
+
+
+#: projected Jacobians `_projected_jacobians` keeps (every calibration of a session predicts its
+#: nominal robot at the same configurations: a Monte Carlo trial does so once per method)
+PROJECTED_CACHE_SIZE = 8
+_PROJECTED: dict[tuple, tuple] = {}
 
 
 def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarray]:
-    """(3N, K) position Jacobian with what each validation frame absorbs projected out."""
+    """(3N, K) position Jacobian with what each validation frame absorbs projected out (read-only
+    arrays). Cached for the same model object (held by the entry, with its table's bytes
+    compared) at the same configurations."""
+    q = np.asarray(q, dtype=float)
+    key = (id(model), q.shape, q.tobytes())
+    table = model.params.tobytes()
+    hit = _PROJECTED.get(key)
+    if hit is not None and hit[0] is model and hit[1] == table:
+        return hit[2]
     frames = model.fk(q)
     p, rot = frames[:, :3, 3], frames[:, :3, :3]
     jac = model.param_jacobian(q)[:, :3, :]
@@ -56,6 +87,14 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     for name, basis in (("registered", base), ("registered_tool", tool)):
         qb, _ = np.linalg.qr(basis)
         out[name] = jac - qb @ (qb.T @ jac)
+    for v in out.values():
+        v.setflags(write=False)
+    while len(_PROJECTED) >= PROJECTED_CACHE_SIZE:
+        try:
+            del _PROJECTED[next(iter(_PROJECTED))]
+        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+            break
+    _PROJECTED[key] = (model, table, out)
     return out
 
 
@@ -72,17 +111,26 @@ class Prediction:
                 "registered_tool_mm": self.registered_tool_mm}
 
 
+def mean_squares(model: RobotModel, covariance: np.ndarray, q: np.ndarray) -> tuple[float, float, float]:
+    """Mean squared position error [mm^2] at the configurations q (N, n) [rad] of a model whose
+    parameter error has ``covariance`` (5n, 5n), per frame (absolute, registered, registered_tool):
+    trace(Pi J C J^T Pi) / N, summed as sum((J C) * J) (one matrix product, no 3-operand einsum)."""
+    jacs = _projected_jacobians(model, q)
+    n = q.shape[0]
+    return tuple(max(float(np.sum((j @ covariance) * j)) / n, 0.0)
+                 for j in (jacs["absolute"], jacs["registered"], jacs["registered_tool"]))
+
+
+def from_mean_squares(mean_sq: tuple[float, float, float], floor_mm: float = 0.0) -> Prediction:
+    """The `Prediction` of `mean_squares` with ``floor_mm`` (RMS) added in quadrature."""
+    return Prediction(*(float(np.sqrt(v + floor_mm ** 2)) for v in mean_sq))
+
+
 def predict(model: RobotModel, covariance: np.ndarray, q: np.ndarray, floor_mm: float = 0.0) -> Prediction:
     """RMS position error [mm] at the configurations q (N, n) [rad] of a model whose parameter
     error (5n vector order, mm and rad) has ``covariance`` (5n, 5n); ``floor_mm`` (RMS, e.g. the
     robot's repeatability at the flange) is added in quadrature."""
-    jacs = _projected_jacobians(model, q)
-    n = q.shape[0]
-
-    def rms(j):
-        return float(np.sqrt(max(np.einsum("ik,kl,il->", j, covariance, j) / n, 0.0) + floor_mm ** 2))
-
-    return Prediction(rms(jacs["absolute"]), rms(jacs["registered"]), rms(jacs["registered_tool"]))
+    return from_mean_squares(mean_squares(model, covariance, q), floor_mm)
 
 
 def noise_floor_mm(model: RobotModel, q: np.ndarray, noise) -> float:
