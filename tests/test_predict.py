@@ -59,3 +59,18 @@ def test_the_caches_answer_for_the_same_model_and_configurations_only():
     moved = predict._projected_jacobians(other, q)
     assert moved is not jac and not np.allclose(moved["registered"], jac["registered"])
     assert predict._projected_jacobians(NOMINAL, q[:50]) is not jac
+
+
+def test_the_caches_take_a_urdf_born_model():
+    """A URDF chain (no DH table) is predicted and cached by its own parameter vector."""
+    pytest.importorskip("yourdfpy")
+    from pathlib import Path
+
+    model = load_robot(Path(__file__).resolve().parent.parent / "examples" / "urdf" / "ur5_robot.urdf",
+                       tip_link="tool0")
+    q = predict.default_workspace(model, 30)
+    cov = np.eye(model.vector().size) * 1e-4
+    first = predict.mean_squares(model, cov, q)
+    assert predict.mean_squares(model, cov, q) == first and min(first) > 0
+    moved = model.with_vector(model.vector() + 0.1)
+    assert predict._projected_jacobians(moved, q) is not predict._projected_jacobians(model, q)

@@ -37,7 +37,7 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
     from .sim.tracker import sample_configurations
 
     key = (id(nominal), n_points, seed)
-    table = (nominal.convention, nominal.params.tobytes(), np.asarray(nominal.limits, dtype=float).tobytes())
+    table = (nominal.convention, _table(nominal), np.asarray(nominal.limits, dtype=float).tobytes())
     hit = _WORKSPACES.get(key)
     if hit is not None and hit[0] is nominal and hit[1] == table:
         return hit[2].copy()
@@ -54,6 +54,11 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
 _WORKSPACES: dict[tuple, tuple] = {}
 
 
+def _table(model: RobotModel) -> bytes:
+    """The bytes of a model's parameter vector (a DH table or a URDF chain's origins and offsets)."""
+    return np.asarray(model.vector(), dtype=float).tobytes()
+
+
 #: projected Jacobians `_projected_jacobians` keeps (every calibration of a session predicts its
 #: nominal robot at the same configurations: a Monte Carlo trial does so once per method)
 PROJECTED_CACHE_SIZE = 8
@@ -66,7 +71,7 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     compared) at the same configurations."""
     q = np.asarray(q, dtype=float)
     key = (id(model), q.shape, q.tobytes())
-    table = model.params.tobytes()
+    table = _table(model)
     hit = _PROJECTED.get(key)
     if hit is not None and hit[0] is model and hit[1] == table:
         return hit[2]
