@@ -136,7 +136,7 @@ PRISMATIC = """<?xml version="1.0"?>
 def test_prismatic_and_continuous_joints(tmp_path):
     path = tmp_path / "rpr.urdf"
     path.write_text(PRISMATIC)
-    model = load_robot(path)                                  # one leaf: no --tip-link needed
+    model = load_robot(path, allow_prismatic=True)            # one leaf: no --tip-link needed
     assert model.joint_types == ("revolute", "prismatic", "revolute")
     assert model.tip_link == "tool" and model.has_tip
     assert model.limits[1].tolist() == [-200.0, 400.0]        # mm
@@ -152,6 +152,18 @@ def test_prismatic_and_continuous_joints(tmp_path):
     jp, jq = _fd_jacobians(pert, q)
     assert np.abs(pert.param_jacobian(q) - jp).max() < 1e-5
     assert np.abs(pert.joint_jacobian(q) - jq).max() < 1e-6
+
+
+def test_prismatic_joint_values_are_mm_in_fk_and_refused_where_files_hold_degrees(tmp_path, capsys):
+    path = tmp_path / "rpr.urdf"
+    path.write_text(PRISMATIC)
+    assert main(["fk", str(path), "--q", "20,120,-30", "--json"]) == 0
+    t = np.array(json.loads(capsys.readouterr().out)["T"])
+    model = load_robot(path, allow_prismatic=True)
+    assert np.allclose(t, model.fk(np.array([math.radians(20), 120.0, math.radians(-30)]))[0], atol=1e-9)
+    assert main(["simulate", "--robot", str(path), "--out", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err
+    assert "joint 2 (j2) is prismatic" in err and len(err.strip().splitlines()) == 1
 
 
 def test_model_toml_round_trip(robots, tmp_path):
@@ -214,6 +226,7 @@ BROKEN = {
 @pytest.mark.parametrize("case", sorted(BROKEN))
 def test_broken_urdf_is_refused_in_one_line(tmp_path, capsys, case):
     path = _bad(tmp_path, BROKEN[case])
+    capsys.readouterr()
     for argv in (["fk", path, "--q", "0,0,0"], ["simulate", "--robot", path, "--out", str(tmp_path / "s")]):
         assert main(argv) == 2, case
         captured = capsys.readouterr()
@@ -289,6 +302,15 @@ def test_tracker_calibration_from_urdf_reaches_the_noise_floor(robots, tmp_path,
     # the model TOML needs no flag: fk and export read the URDF and chain it records
     assert main(["fk", str(model), "--q", ",".join(["10"] * n)]) == 0
     assert main(["export", str(model), "--format", "urdf", "--out", str(tmp_path / "cal.urdf")]) == 0
+    # compensate finds the nominal chain the model embeds
+    targets = tmp_path / "targets.csv"
+    frames = load_robot(model).fk(np.radians(np.full((2, n), 15.0)) * [[1], [-1]])
+    rpy = Rotation.from_matrix(frames[:, :3, :3]).as_euler("xyz", degrees=True)
+    targets.write_text("x,y,z,roll,pitch,yaw\n" + "".join(",".join(f"{v:.6f}" for v in (*f[:3, 3], *r)) + "\n"
+                                                         for f, r in zip(frames, rpy)))
+    capsys.readouterr()
+    assert main(["compensate", str(model), str(targets), "--out", str(tmp_path / "cmd.csv")]) == 0
+    assert ", 2 ok," in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("which", ["ur5", "panda"])

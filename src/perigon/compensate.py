@@ -167,6 +167,10 @@ def nominal_for(calibrated: RobotModel, model_path: str | Path | None,
     if not isinstance(name, str) or not name:
         raise InputError(f"[calibration].nominal must be a robot name, got {name!r}; "
                          "give the nominal robot with --nominal ROBOT", path=where)
+    if calibrated.convention == "urdf":          # a URDF-born model embeds its nominal chain
+        from .calibration import nominal_of
+
+        return nominal_of(calibrated, model_path)
     builtins = builtin_names()
     if name in builtins:
         return load_robot(name)

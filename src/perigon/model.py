@@ -352,11 +352,25 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError("malformed TOML: values nested too deeply", path=str(path)) from None
 
 
-def load_robot(spec: str | Path, base_link: str | None = None, tip_link: str | None = None):
+def load_robot(spec: str | Path, base_link: str | None = None, tip_link: str | None = None, *,
+               allow_prismatic: bool = False):
     """A robot by built-in name (e.g. ``er3b-c30``), by path to a robot TOML file (DH, or a URDF-born
     model), or by path to a URDF (``*.urdf``: the chain from ``base_link`` to ``tip_link``, defaults
-    from `urdf_links`, else the root and the single leaf)."""
-    spec_str = str(spec)
+    from `urdf_links`, else the root and the single leaf).
+
+    A chain with a prismatic joint is refused unless ``allow_prismatic`` (fk and export): perigon's
+    measurement, tracker and plan files hold every joint value in degrees."""
+    model = _load_robot(str(spec), base_link, tip_link)
+    kinds = getattr(model, "joint_types", ())
+    if not allow_prismatic and "prismatic" in kinds:
+        j = kinds.index("prismatic")
+        raise InputError(f"joint {j + 1} ({model.joint_names[j]}) is prismatic: perigon's measurement, tracker and "
+                         "plan files hold joint values in degrees, so a chain with a prismatic joint is supported by "
+                         "fk and export only", path=str(spec))
+    return model
+
+
+def _load_robot(spec_str: str, base_link: str | None, tip_link: str | None):
     if spec_str.lower().endswith(".urdf"):
         from .urdf_file import load_urdf_robot
 

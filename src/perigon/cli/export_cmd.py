@@ -31,7 +31,7 @@ def export(model_path: str, fmt: str, out: str | None, force: bool) -> None:
     from ..model import load_robot
     from ..preflight import claim_output_file
 
-    model = load_robot(model_path)
+    model = load_robot(model_path, allow_prismatic=True)
     if out is not None:
         claim_output_file(out, fmt, inputs=[model_path], force=force)
     text = export_text(model, fmt)
