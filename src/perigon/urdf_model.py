@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -159,8 +160,23 @@ class UrdfModel:
 
     # ------------------------------------------------------------------ structure
     def origin_rotations(self) -> np.ndarray:
-        """(m, 3, 3) R_ref Rx(rx) Ry(ry) Rz(rz) of every origin."""
-        return np.array([r0 @ rx(a) @ ry(b) @ rz(c) for r0, (a, b, c) in zip(self.ref_rot, self.rot)])
+        """(m, 3, 3) R_ref Rx(rx) Ry(ry) Rz(rz) of every origin (computed once per model)."""
+        return self._constants[0].copy()
+
+    @cached_property
+    def _constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The origin rotations, the rx/ry/rz screw axes and the joint axes in each parent frame:
+        everything that does not depend on the joint values (the model is immutable)."""
+        rots = np.array([r0 @ rx(a) @ ry(b) @ rz(c) for r0, (a, b, c) in zip(self.ref_rot, self.rot)])
+        rot_axes = np.empty((self.n_origins, 3, 3))
+        for i, (r0, (a, b, _)) in enumerate(zip(self.ref_rot, self.rot)):
+            rot_axes[i, :, 0] = r0[:, 0]
+            r1 = r0 @ rx(a)
+            rot_axes[i, :, 1] = r1[:, 1]
+            rot_axes[i, :, 2] = (r1 @ ry(b))[:, 2]
+        joint_axes = np.einsum("jab,jb->ja", rots[:self.n_joints], self.axes)
+        motion = np.array([_skew(a) for a in self.axes])
+        return rots, rot_axes, joint_axes, motion, np.einsum("jab,jbc->jac", motion, motion)
 
     def origins(self) -> np.ndarray:
         """(m, 4, 4) every origin transform [mm] (fixed joints folded in)."""
@@ -186,15 +202,7 @@ class UrdfModel:
     def _screws(self) -> tuple[np.ndarray, np.ndarray]:
         """Constant directions in each origin's parent frame: (m, 3, 3) of the rx, ry, rz screw axes
         (columns) and (n, 3) of each joint axis."""
-        rot_axes = np.empty((self.n_origins, 3, 3))
-        for i, (r0, (a, b, _)) in enumerate(zip(self.ref_rot, self.rot)):
-            rot_axes[i, :, 0] = r0[:, 0]
-            r1 = r0 @ rx(a)
-            rot_axes[i, :, 1] = r1[:, 1]
-            rot_axes[i, :, 2] = (r1 @ ry(b))[:, 2]
-        rots = self.origin_rotations()
-        joint_axes = np.einsum("jab,jb->ja", rots[:self.n_joints], self.axes)
-        return rot_axes, joint_axes
+        return self._constants[1], self._constants[2]
 
     # ------------------------------------------------------------------ kinematics (radians in)
     def _walk(self, q: np.ndarray):
@@ -207,7 +215,7 @@ class UrdfModel:
         if q.ndim != 2 or q.shape[1] != n:
             raise ValueError(f"q must have shape (N, {n}), got {q.shape}")
         big_n = q.shape[0]
-        rots = self.origin_rotations()
+        rots, _, _, skews, skews2 = self._constants
         r = np.broadcast_to(np.eye(3), (big_n, 3, 3))
         t = np.zeros((big_n, 3))
         parents, points = [], []
@@ -223,9 +231,8 @@ class UrdfModel:
                     t = o + (rc @ a) * phi[:, None]
                     r = rc
                 else:
-                    k = _skew(a)
                     s, c = np.sin(phi)[:, None, None], np.cos(phi)[:, None, None]
-                    motion = np.eye(3) + s * k + (1.0 - c) * (k @ k)
+                    motion = np.eye(3) + s * skews[j] + (1.0 - c) * skews2[j]
                     r = rc @ motion
                     t = o
             else:
