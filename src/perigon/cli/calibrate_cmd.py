@@ -60,7 +60,7 @@ def _method_values(raw: dict) -> dict:
 @click.option("--params", default="auto", show_default=True,
               help="auto (every candidate: a, alpha, d, theta of every joint and beta where axes are parallel), "
                    "paper (eq. 12), or a list a1,alpha2,...")
-@click.option("--robot", default=None, help="Nominal robot (built-in or TOML); default: the one named in rig.toml.")
+@click.option("--robot", default=None, help="Nominal robot (built-in, robot TOML, or a URDF with --tip-link); default: the one named in rig.toml.")
 @click.option("--loss", type=click.Choice(["linear", "soft_l1", "huber", "cauchy"]), default=None,
               help="Loss on whitened residuals (robust losses down-weight outliers beyond 3 sigma) [default: linear].")
 @click.option("--threshold", type=click.FloatRange(min=0.0), default=None,

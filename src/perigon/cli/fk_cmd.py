@@ -6,7 +6,7 @@ import click
 from ._links import urdf_link_options
 
 
-@click.command(help="Flange pose of ROBOT (built-in name or robot TOML path) at joint angles --q "
+@click.command(help="Flange pose of ROBOT (built-in name, robot TOML path or a URDF: the --tip-link frame) at joint angles --q "
                     "(degrees). Prints the 4x4 transform, translation in mm.")
 @click.argument("robot")
 @click.option("--q", "q_text", required=True,

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._links import urdf_link_options
+
 from ._trackeropts import UNIT_HELP_A, UNIT_HELP_L
 
 
@@ -30,6 +32,7 @@ def iso9283() -> None:
                    "(branch) the five poses are solved in [default: the one perigon compensate chooses].")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="POSES.csv to write.")
 @click.option("--force", is_flag=True, help="Replace --out even if it is not a pose table perigon wrote.")
+@urdf_link_options
 def poses(robot, cube_center, cube_side, rpy, seed_joints, out, force) -> None:
     import numpy as np
 
@@ -78,6 +81,7 @@ def poses(robot, cube_center, cube_side, rpy, seed_joints, out, force) -> None:
 @click.option("--angle-unit", "angle_unit", type=click.Choice(["deg", "rad"]), default=None, help=UNIT_HELP_A)
 @click.option("--joint-columns", "joint_columns", default=None, help="Joint column names in joint order.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@urdf_link_options
 def evaluate(measured, model_path, frame, tool, pair, length_unit, angle_unit, joint_columns, as_json) -> None:
     from ..errors import InputError
     from ..iso9283 import evaluate as run, read_measured, render_evaluation

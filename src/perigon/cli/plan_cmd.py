@@ -13,7 +13,7 @@ from ._links import urdf_link_options
                     "after calibration with the base frame and the TCP fitted (mm, at configurations spread over "
                     "the workspace, with the calibration's default prior). Prints the index for the plan and for "
                     "the paper's plan; progress on stderr.")
-@click.option("--robot", required=True, help="Nominal robot (built-in name or robot TOML).")
+@click.option("--robot", required=True, help="Nominal robot (built-in name, robot TOML, or a URDF with --tip-link).")
 @click.option("--rig", "rig_path", required=True, type=click.Path(dir_okay=False), help="Rig TOML (its first placement is a candidate).")
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Plan TOML to write.")
 @click.option("--sets", type=click.IntRange(1, 500), default=10, show_default=True, help="Number of sets.")

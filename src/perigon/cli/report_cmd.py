@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ._links import urdf_link_options
+
 from ._trackeropts import reader_kwargs, tracker_data_options
 
 HELP = """Write DIR/report.html for a calibrated MODEL (any method): a summary a manager can read, the
@@ -29,6 +31,7 @@ are also written as PNG files, the tables as CSV."""
                    "[default 0,0,0]; the calibrated model uses its own estimate where it has one.")
 @click.option("--force", is_flag=True, help="Write into --out even if it holds files and is not a report folder "
                                             "(files of the report's names are replaced, others kept).")
+@urdf_link_options
 def report(model_path, out, tracker_path, joints, length_unit, angle_unit, joint_columns, exclude, iso_path,
            nominal, tool, force) -> None:
     from ..errors import InputError

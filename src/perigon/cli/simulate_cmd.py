@@ -12,7 +12,7 @@ OUTPUTS = ("measurements.csv", "tracker.csv", "tracker-calibration.csv", "rig.to
 
 @click.command(help="Simulate a PEC calibration session (paper sections II-III) and write DIR/measurements.csv, "
                     "tracker.csv, tracker-calibration.csv, rig.toml, plan.toml, nominal.toml and truth.toml.")
-@click.option("--robot", default="er3b-c30", show_default=True, help="Nominal robot: built-in name or robot TOML.")
+@click.option("--robot", default="er3b-c30", show_default=True, help="Nominal robot: built-in name, robot TOML, or a URDF (ROBOT.urdf, with --tip-link when it has several leaves).")
 @click.option("--errors", "errors", default="paper-table1", show_default=True,
               help="True robot: paper-table1 (paper Table 1 preset errors), random (every DH length +-0.3 mm, every "
                    "angle +-0.05 deg, uniform, drawn from --seed), none, or a robot TOML of true parameters.")
