@@ -324,6 +324,7 @@ def test_pec_rig_on_a_urdf_robot_says_what_it_identifies(robots, tmp_path, capsy
     text = capsys.readouterr().out
     assert "z_tip: moves the flange along the laser beam" in text
     assert "x1: shifts joint 1's origin, and with it the whole arm" in text
+    assert "(merged)" in text                       # the URDF chain's redundancy, in words
     import tomllib
     cal = tomllib.loads(model.read_text())["calibration"]
     assert cal["nominal_urdf"].endswith(spec[0].split("/")[-1]) and cal["nominal_tip_link"] == spec[2]
