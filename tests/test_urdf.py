@@ -345,3 +345,32 @@ def test_dh_only_options_refuse_a_urdf_robot(robots, tmp_path, capsys):
         parse_params("paper", load_robot(ur5, tip_link="tool0"))
     m = load_robot(ur5, tip_link="tool0")
     assert math.isclose(len(m.param_names()), 7 * 6 + 6)
+
+
+def test_a_urdf_born_model_toml_is_checked_and_export_names_a_missing_source(robots, tmp_path, capsys):
+    import tomllib
+
+    import tomli_w
+
+    good = tmp_path / "good.toml"
+    _load(robots, UR5).save(good)
+    doc = tomllib.loads(good.read_text())
+    cases = {"no urdf": {k: v for k, v in doc.items() if k != "urdf"},
+             "a joint without xyz": {**doc, "joints": [{k: v for k, v in doc["joints"][0].items() if k != "xyz"},
+                                                      *doc["joints"][1:]]},
+             "a broken chain": {**doc, "joints": [doc["joints"][0], doc["joints"][2]]},
+             "an unknown prior key": {**doc, "prior": {"a1": 0.1}}}
+    for case, bad in cases.items():
+        path = tmp_path / "bad.toml"
+        path.write_text(tomli_w.dumps(bad))
+        assert main(["fk", str(path), "--q", "0,0,0,0,0,0"]) == 2, case
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and str(path) in err and "Traceback" not in err, (case, err)
+    moved = {**doc, "urdf": str(tmp_path / "gone.urdf")}
+    path = tmp_path / "moved.toml"
+    path.write_text(tomli_w.dumps(moved))
+    assert main(["fk", str(path), "--q", "0,0,0,0,0,0"]) == 0          # the TOML holds the whole chain
+    capsys.readouterr()
+    assert main(["export", str(path), "--format", "urdf"]) == 2           # writing the URDF back needs it
+    err = capsys.readouterr().err
+    assert "gone.urdf" in err and len(err.strip().splitlines()) == 1
