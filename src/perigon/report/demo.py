@@ -106,7 +106,7 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
     preset = preset_errors(result.simulation)
     names = [r[0] for r in p_rows]
     figs = {
-        "fig-point-errors.png": figures.point_errors(result.results),
+        "fig-point-errors.png": figures.cumulative_point_errors(result.results),
         "fig-parameters.png": figures.parameter_errors(preset, result.results, names),
         "fig-singular-values.png": figures.singular_values(result.results, DEFAULT_THRESHOLD),
         "fig-rig.png": figures.rig_sketch(result.simulation, result.rig),
@@ -147,8 +147,8 @@ def build(result: DemoResult) -> dict[str, bytes | str]:
         "alpha6); after the base and TCP fit all three are the noise floor, so nothing a beam cannot see stands "
         "between a PSD calibration and tracker-class accuracy.</p>")
     sections = [intro, "<h2>Results</h2>", table_html(headers, rows),
-                img_html(figs["fig-point-errors.png"], "Per-point registered position error before and after each "
-                         "calibration (mm)"),
+                img_html(figs["fig-point-errors.png"], "Share of the 50 held-out points at or below each position "
+                         "error, after base and TCP fit, before and after each calibration (mm, log scale)"),
                 "<h2>What each method identified, and what it could not</h2>"]
     sections += [method_section(m, res) for m, res in result.results.items()]
     sections += [img_html(figs["fig-parameters.png"], "Identified parameter errors with +-1 standard deviation, "

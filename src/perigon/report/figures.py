@@ -14,7 +14,7 @@ from ..model import RobotModel
 from ..rig import STATIONS, beam_lines
 
 COLORS = {"nominal": "#888888", "pec": "#1f77b4", "radius": "#ff7f0e", "tracker": "#2ca02c",
-          "combined": "#d62728", "pec-paper": "#9467bd", "distance": "#8c564b"}
+          "combined": "#d62728", "pec-paper": "#9467bd", "distance": "#8c564b", "combined-planned": "#17becf"}
 
 
 def pyplot():
@@ -51,6 +51,32 @@ def point_errors(results: dict, frame: str = "registered") -> bytes:
         ax.legend(loc="upper right", fontsize=8)
     axes[-1, 0].set_xlabel("validation point")
     fig.suptitle(f"Flange position error at the laser-tracker points ({frame})", fontsize=10)
+    fig.tight_layout()
+    return png(fig)
+
+
+def cumulative_point_errors(results: dict, frame: str = "registered_tool") -> bytes:
+    """Share of the validation points at or below each error, before and after every method
+    (``frame``: "registered_tool", after base and TCP fit; "registered": base fit only); log axis."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8.0, 4.6))
+    first = next(iter(results.values())).validation.errors[frame]["nominal"]
+    curves = [("before (nominal model)", first, COLORS["nominal"], "--")]
+    curves += [(f"after {name}", res.validation.errors[frame]["calibrated"], COLORS.get(name, "k"), "-")
+               for name, res in results.items()]
+    for label, e, color, ls in curves:
+        e = np.sort(np.asarray(e, dtype=float))
+        frac = 100.0 * np.arange(1, e.size + 1) / e.size
+        ax.step(e, frac, where="post", color=color, ls=ls, lw=1.6,
+                label=f"{label}: mean {e.mean():.3f}, max {e[-1]:.3f} mm")
+    ax.set_xscale("log")
+    ax.set_xlabel("position error (mm, log scale)")
+    ax.set_ylabel("validation points at or below (%)")
+    ax.set_ylim(0, 101)
+    what = "after base and TCP fit" if frame == "registered_tool" else "after base fit"
+    ax.set_title(f"Position error at the held-out laser-tracker points, {what}", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     fig.tight_layout()
     return png(fig)
 
