@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from perigon import kinematics, predict
 from perigon.calibrate import Session, calibrate
 from perigon.constraints.tracker import kabsch
 from perigon.model import RobotModel, load_robot
@@ -72,6 +73,8 @@ def best_of(fn, repeats: int) -> tuple[float, object]:
     out = fn()
     best = math.inf
     for _ in range(repeats):
+        kinematics.clear_caches()           # each repeat computes as on new data, not from kept answers
+        predict.clear_caches()
         t0 = time.perf_counter()
         out = fn()
         best = min(best, time.perf_counter() - t0)

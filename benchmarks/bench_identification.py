@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from perigon import kinematics, predict
 from perigon.calibrate import Session, build_constraints, calibrate
 from perigon.identify import Problem, default_candidates, select_parameters, solve
 from perigon.model import load_robot
@@ -22,10 +23,17 @@ from perigon.rig import default_rig
 from perigon.sim.run import simulate
 
 
+def cold() -> None:
+    """Forget perigon's kept constants and answers, so that a repeat computes as on new data."""
+    kinematics.clear_caches()
+    predict.clear_caches()
+
+
 def best_of(fn, repeats: int = 7) -> float:
     fn()
     out = []
     for _ in range(repeats):
+        cold()
         t0 = time.perf_counter()
         fn()
         out.append(time.perf_counter() - t0)
@@ -36,6 +44,7 @@ def spread_ms(fn, runs: int = 25) -> tuple[float, float, float]:
     fn()
     times = []
     for _ in range(runs):
+        cold()
         t0 = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t0) * 1e3)

@@ -17,6 +17,9 @@ the machine's load average is printed: timings taken while other work runs are n
   checked below);
 * the geometric joint Jacobian, N = 10 000.
 
+perigon's memos of repeated batches are switched off, so that every perigon figure is the computation
+itself, not a look-up of the previous call's answer.
+
 Each peer is built as the same chain and checked against perigon (positions to 1e-6 mm, rotations
 and Jacobians to 1e-9 relative) before it is timed; a peer that disagrees is reported, not timed.
 Pinocchio's Python API has no batch call, so it runs as a Python loop over its C++ calls (its
@@ -430,6 +433,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (smoke test)")
     args = parser.parse_args(argv)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    # perigon keeps the answers of its last few small batches (kinematics._memo, the IK's memo): a
+    # benchmark that repeats one call would time those look-ups, so they are off and every figure
+    # is the computation itself
+    kin.MEMO_MAX_N = 0
+    kin.IK_MEMO_MAX_N = 0
     with blas.limit(1):                 # as perigon's solver runs; BLAS threads only add noise here
         rows = run(quick=args.quick)
     versions = [f"numpy {np.__version__}"]
@@ -437,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         versions.append(f"{name} {peer.version}" if peer is not None else f"{name}: {reason}")
     print(f"perigon kinematics benchmark: {ROBOT}, standard DH, seed {SEED}; best of 5 repeats per figure")
     print(f"python {platform.python_version()}, {', '.join(versions)}, {os.cpu_count()} CPU(s), "
-          f"load average {load:.2f} at the start, one BLAS thread")
+          f"load average {load:.2f} at the start, one BLAS thread, perigon's memos off")
     print()
     print(format_rows(rows))
     print()

@@ -620,6 +620,38 @@ def test_batch_ik_answers_do_not_depend_on_the_batch():
             assert few.position_error_mm[0] == pytest.approx(many.position_error_mm[i], rel=1e-6)
 
 
+def test_ik_memo_answers_only_what_the_seed_cannot_change(monkeypatch):
+    """`inverse` keeps its last batch answers: a repeat (any seed) where no restart drew random
+    starts is the same answer, bit for bit, as computing afresh; where restarts drew, another seed
+    is computed anew (its draws differ) and the same seed is the same answer; callers get copies."""
+    rng = np.random.default_rng([RNG_SEED, 30])
+    params = random_params(rng)
+    limits = np.tile([-3.0, 3.0], (6, 1))
+    q_true = rng.uniform(-1.5, 1.5, (12, 6))
+    target = kin.forward("dh", params, q_true)
+    q0 = q_true + rng.normal(0, 0.05, q_true.shape)
+    first = kin.inverse("dh", params, target, q0, limits, seed=1)
+    assert first.success.all()
+    with monkeypatch.context() as m:
+        m.setattr(kin, "IK_MEMO_MAX_N", 0)
+        fresh = kin.inverse("dh", params, target, q0, limits, seed=7)
+    again = kin.inverse("dh", params, target, q0, limits, seed=7)
+    np.testing.assert_array_equal(again.q, fresh.q)
+    np.testing.assert_array_equal(again.q, first.q)
+    again.q[:] = 0.0
+    np.testing.assert_array_equal(kin.inverse("dh", params, target, q0, limits, seed=7).q, fresh.q)
+    far = target.copy()
+    far[::3, :3, 3] += 5000.0                                  # unreachable: the restarts draw
+    a = kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2)
+    b = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
+    with monkeypatch.context() as m:
+        m.setattr(kin, "IK_MEMO_MAX_N", 0)
+        b_fresh = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
+    np.testing.assert_array_equal(b.q, b_fresh.q)
+    assert not np.array_equal(a.q[::3], b.q[::3])
+    np.testing.assert_array_equal(kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2).q, a.q)
+
+
 @pytest.mark.parametrize("convention", CONVENTIONS)
 def test_one_pose_ik_is_the_batch_iteration(convention):
     """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here

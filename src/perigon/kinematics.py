@@ -33,7 +33,7 @@ A, ALPHA, D, THETA, BETA = range(5)
 
 
 #: configurations per block in `forward`: the working frames, (block, 3, 4), stay in cache
-FK_BLOCK = 4096
+FK_BLOCK = 2048
 
 #: configurations per block in the Jacobians (their temporaries stay in cache)
 JAC_BLOCK = 512
@@ -265,23 +265,35 @@ def _memo(chain: _Chain, q: np.ndarray) -> _MemoEntry:
 
 
 
+
+
+def clear_caches() -> None:
+    """Forget every kept constant and answer (the tables' constants, the batch memo, the IK's):
+    for benchmarks that time a computation from a cold start, as on new data."""
+    _CHAINS.clear()
+    _MEMO.clear()
+    _IK_MEMO.clear()
+
+
 def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
     n, big_n = chain.n, q.shape[0]
     out = np.empty((big_n, 4, 4))
-    out[:, 3, :3] = 0.0
-    out[:, 3, 3] = 1.0
-    size = min(FK_BLOCK, big_n)
+    # blocks of equal size, at most FK_BLOCK (a block of more than a few configurations takes
+    # its cos and sin from the half-angle tangent, whatever its size: see `_joint_rotors`)
+    blocks = max(1, -(-big_n // FK_BLOCK))
+    size = -(-big_n // blocks) if big_n else 0
     bufs = np.empty((2, size, 3, 4))
     t, h = np.empty((n, size)), np.empty((n, size))
     w = np.empty((n, size), complex)
     dh = chain.convention == "dh"
-    for start in range(0, big_n, FK_BLOCK):
-        stop = min(start + FK_BLOCK, big_n)
+    full = [(_columns01(b), b.reshape(-1, 4)) for b in (bufs[0], bufs[1])]
+    for start in range(0, big_n, size or 1):
+        stop = min(start + size, big_n)
         m = stop - start
         wm = w[:, :m]
         _joint_rotors(chain, q[start:stop], t[:, :m], h[:, :m], wm)
         wv = wm[:, :, None]
-        views = [(_columns01(b), b.reshape(-1, 4)) for b in (bufs[0, :m], bufs[1, :m])]
+        views = full if m == size else [(_columns01(b), b.reshape(-1, 4)) for b in (bufs[0, :m], bufs[1, :m])]
         bufs[0, :m] = _IDENTITY34
         k = 0                                     # bufs[k] holds the running frame
         for j in range(n):
@@ -291,8 +303,13 @@ def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
             k = 1 - k
             if not dh:                            # frame <- frame K_j Rz
                 np.multiply(views[k][0], wv[j], out=views[k][0])
-        out[start:stop, :3] = bufs[k, :m]
+        block = out[start:stop]
+        block[:, :3] = bufs[k, :m]
+        block[:, 3] = _BOTTOM_ROW                 # while the block is in cache
     return out
+
+
+_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 # ---------------------------------------------------------------------------------------------- one pose
@@ -464,8 +481,10 @@ def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
 
     Every parameter is a screw about or along a line fixed in the link frames: a rotational one
     (alpha, theta, beta) with unit axis u through point o gives the column [u x (tip - o); u], a
-    translational one (a, d) [u; 0]. All five kinds go through one cross product (u = 0 for a
-    and d, whose position rows are then set to their direction).
+    translational one (a, d) [u; 0]. In standard DH every such axis is an axis of a link frame
+    (one cross product of all of them, `_param_jacobian_block_dh`); in modified DH all five kinds
+    go through one cross product (u = 0 for a and d, whose position rows are then their direction).
+    Batches of up to `MEMO_MAX_N` configurations are remembered (`_memo`).
     """
     chain = _chain(convention, params)
     q = _joint_vectors(q, chain.n)
@@ -478,8 +497,15 @@ def param_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
             entry.frames = _frames(chain, q)
         frames = entry.frames.transpose(0, 2, 3, 1)
     out = np.empty((q.shape[0], 6, 5 * chain.n))
-    for sl, f in _frame_blocks(chain, q, frames):
-        _param_jacobian_block(chain, f, out[sl])
+    if chain.convention == "dh" and 0 < q.shape[0] <= JAC_BLOCK:
+        # one block: the DH columns need no all-zero frame, only the link frames, structure-of-arrays
+        f = frames if frames is not None else _frames(chain, q).transpose(0, 2, 3, 1)
+        if f.shape != (chain.n + 1, 3, 4, q.shape[0]):
+            raise ValueError(f"frames must have shape {(chain.n + 1, 3, 4, q.shape[0])}, got {f.shape}")
+        _param_jacobian_block_dh(chain, np.ascontiguousarray(f, dtype=float), out)
+    else:
+        for sl, f in _frame_blocks(chain, q, frames):
+            _param_jacobian_block(chain, f, out[sl])
     if entry is not None:
         entry.param_jacobian = out.copy()
     return out
@@ -543,22 +569,20 @@ def _param_jacobian_block_dh(chain: _Chain, f: np.ndarray, out: np.ndarray) -> N
     screw = np.empty((3, n + 1, 3, big_n))                             # axis x lever
     _cross_into(axes, lever, screw, np.empty((n + 1, 3, big_n)))
     jac = np.empty((6, 5, n, big_n))                                   # row, kind, joint, configuration
-    jac[3:, THETA] = axes[:, :n, 2]
+    # kinds alpha and beta (1 and 4, the slice 1::3) turn about x_j and y_j through o_j; theta
+    # about z_{j-1} through o_{j-1}; a and d (0 and 2, the slice 0:3:2) move along x_j, z_{j-1}
+    jac[:3, 1::3] = screw[:, 1:, :2].transpose(0, 2, 1, 3)
+    jac[3:, 1::3] = axes[:, 1:, :2].transpose(0, 2, 1, 3)
     jac[:3, THETA] = screw[:, :n, 2]
+    jac[3:, THETA] = axes[:, :n, 2]
     jac[:3, D] = axes[:, :n, 2]
-    jac[3:, A] = 0.0
-    jac[3:, D] = 0.0
+    jac[3:, 0:3:2] = 0.0
     if chain.cos_beta is not None:
         x_m = axes[:, 1:, 0] * chain.cos_beta
         x_m += chain.sin_beta * axes[:, 1:, 2]
         jac[3:, ALPHA] = x_m
         _cross_into(x_m, lever[:, 1:, 0], jac[:3, ALPHA], np.empty((n, big_n)))
-    else:
-        jac[3:, ALPHA] = axes[:, 1:, 0]
-        jac[:3, ALPHA] = screw[:, 1:, 0]
     jac[:3, A] = jac[3:, ALPHA]
-    jac[3:, BETA] = axes[:, 1:, 1]
-    jac[:3, BETA] = screw[:, 1:, 1]
     out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
 
@@ -691,10 +715,40 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
         return _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
                             max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
                             seed=seed, singular_tol=singular_tol)
-    return _inverse_batch(lambda qq: forward(convention, params, qq),
-                          lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
-                          tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
-                          restarts=restarts, seed=seed, singular_tol=singular_tol)
+    key = None
+    if big_n <= IK_MEMO_MAX_N:
+        key = (id(chain), target.shape, target.tobytes(), q.tobytes(),
+               None if limits is None else np.asarray(limits, dtype=float).tobytes(),
+               tol_mm, tol_rad, max_iter, length_scale_mm, restarts, singular_tol)
+        hit = _IK_MEMO.get(key)
+        if hit is not None and hit[0] is chain and hit[1] in (None, seed):
+            return _copied(hit[2])
+    draws: list = []
+    result = _inverse_batch(lambda qq: forward(convention, params, qq),
+                            lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
+                            tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
+                            restarts=restarts, seed=seed, singular_tol=singular_tol, draws=draws)
+    if key is not None:
+        while len(_IK_MEMO) >= IK_MEMO_SIZE:
+            try:
+                del _IK_MEMO[next(iter(_IK_MEMO))]
+            except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+                break
+        # an answer that needed no restart drew no random start: it holds for every seed
+        _IK_MEMO[key] = (chain, seed if draws else None, _copied(result))
+    return result
+
+
+#: batch IK answers `inverse` keeps (a simulated acquisition commands the same nominal joints for
+#: the same plan in every session: the controller's IK does not depend on the session's noise)
+IK_MEMO_MAX_N = 4096
+IK_MEMO_SIZE = 4
+_IK_MEMO: dict[tuple, tuple] = {}
+
+
+def _copied(res: "IKResult") -> "IKResult":
+    return IKResult(res.q.copy(), res.success.copy(), res.position_error_mm.copy(), res.rotation_error_rad.copy(),
+                    res.near_singular.copy(), res.iterations)
 
 
 def inverse_generic(forward_fn, jacobian_fn, n: int, target: np.ndarray, q0: np.ndarray,
@@ -720,8 +774,9 @@ def inverse_generic(forward_fn, jacobian_fn, n: int, target: np.ndarray, q0: np.
 
 def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, lo, hi, *, tol_mm: float,
                    tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
-                   singular_tol: float) -> IKResult:
-    """The batch damped least squares of `inverse` (targets (N, 4, 4), starts q (N, n) inside lo, hi)."""
+                   singular_tol: float, draws: list | None = None) -> IKResult:
+    """The batch damped least squares of `inverse` (targets (N, 4, 4), starts q (N, n) inside lo, hi);
+    ``draws`` (a list) gets an entry for every restart that drew random starts."""
     big_n, n = q.shape
     rng = np.random.default_rng(seed)
     sample_lo, sample_hi = _restart_range(lo, hi, n)
@@ -773,6 +828,8 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
         if bad.size == 0:
             break
         start = rng.uniform(sample_lo, sample_hi, size=(bad.size, n))
+        if draws is not None:
+            draws.append(bad.size)
         q_bad, it = solve(start, bad)
         total_iter += it
         # keep a restart's answer only where it is better than what the pose already has

@@ -54,6 +54,12 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
 _WORKSPACES: dict[tuple, tuple] = {}
 
 
+def clear_caches() -> None:
+    """Forget the kept workspaces and projected Jacobians (for benchmarks timing a cold start)."""
+    _WORKSPACES.clear()
+    _PROJECTED.clear()
+
+
 def _table(model: RobotModel) -> bytes:
     """The bytes of a model's parameter vector (a DH table or a URDF chain's origins and offsets)."""
     return np.asarray(model.vector(), dtype=float).tobytes()
