@@ -143,7 +143,8 @@ def _run_pool(specs: list[TrialSpec], workers: int, progress) -> list[list[dict]
     out: list[list[dict]] = []
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
     try:
-        size = max(1, min(16, len(specs) // (8 * workers)))
+        # small chunks: the last ones keep every worker busy to the end (a chunk costs ~1 ms to hand over)
+        size = max(1, min(4, len(specs) // (8 * workers)))
         futures = [pool.submit(_run_chunk, specs[i:i + size]) for i in range(0, len(specs), size)]
         for fut in futures:
             out.extend(fut.result())
