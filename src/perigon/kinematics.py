@@ -234,10 +234,9 @@ MEMO_SIZE = 8
 class _MemoEntry:
     """What `forward` and `param_jacobian` computed for one (parameter table, joints) pair."""
 
-    __slots__ = ("chain", "frames", "poses", "param_jacobian")
+    __slots__ = ("frames", "poses", "param_jacobian")
 
-    def __init__(self, chain: _Chain):
-        self.chain = chain
+    def __init__(self):
         self.frames: np.ndarray | None = None           # (n + 1, N, 3, 4), from `_frames`
         self.poses: np.ndarray | None = None            # (N, 4, 4)
         self.param_jacobian: np.ndarray | None = None   # (N, 6, 5n)
@@ -246,15 +245,24 @@ class _MemoEntry:
 _MEMO: dict[tuple, _MemoEntry] = {}
 
 
+def _touch(cache: dict, key) -> None:
+    """Mark a cache entry as just used (the least recently used is dropped when the cache is full)."""
+    try:
+        cache[key] = cache.pop(key)
+    except KeyError:                                     # another thread dropped it meanwhile
+        pass
+
+
 def _memo(chain: _Chain, q: np.ndarray) -> _MemoEntry:
-    """The memo entry of a (small) batch: keyed by the chain (one per parameter table, see
-    `_chain`) and the bytes of q, so that equal joints hit whatever array holds them; callers get
-    copies of what it holds. The oldest entry goes when the memo is full."""
-    key = (id(chain), q.shape, q.tobytes())
+    """The memo entry of a (small) batch: keyed by the convention and the bytes of the parameter
+    table and of q, so that equal numbers hit whatever arrays hold them; callers get copies of
+    what it holds. The least recently used entry goes when the memo is full."""
+    key = (chain.convention, chain.params.tobytes(), q.shape, q.tobytes())
     entry = _MEMO.get(key)
-    if entry is not None and entry.chain is chain:
+    if entry is not None:
+        _touch(_MEMO, key)
         return entry
-    entry = _MemoEntry(chain)
+    entry = _MemoEntry()
     while len(_MEMO) >= MEMO_SIZE:
         try:
             del _MEMO[next(iter(_MEMO))]
@@ -717,12 +725,13 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
                             seed=seed, singular_tol=singular_tol)
     key = None
     if big_n <= IK_MEMO_MAX_N:
-        key = (id(chain), target.shape, target.tobytes(), q.tobytes(),
+        key = (convention, params.tobytes(), target.shape, target.tobytes(), q.tobytes(),
                None if limits is None else np.asarray(limits, dtype=float).tobytes(),
                tol_mm, tol_rad, max_iter, length_scale_mm, restarts, singular_tol)
         hit = _IK_MEMO.get(key)
-        if hit is not None and hit[0] is chain and hit[1] in (None, seed):
-            return _copied(hit[2])
+        if hit is not None and hit[0] in (None, seed):
+            _touch(_IK_MEMO, key)
+            return _copied(hit[1])
     draws: list = []
     result = _inverse_batch(lambda qq: forward(convention, params, qq),
                             lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
@@ -735,7 +744,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
             except (KeyError, RuntimeError, StopIteration):     # another thread got there first
                 break
         # an answer that needed no restart drew no random start: it holds for every seed
-        _IK_MEMO[key] = (chain, seed if draws else None, _copied(result))
+        _IK_MEMO[key] = (seed if draws else None, _copied(result))
     return result
 
 

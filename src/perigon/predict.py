@@ -40,6 +40,7 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
     table = (nominal.convention, _table(nominal), np.asarray(nominal.limits, dtype=float).tobytes())
     hit = _WORKSPACES.get(key)
     if hit is not None and hit[0] is nominal and hit[1] == table:
+        _touch(_WORKSPACES, key)
         return hit[2].copy()
     q = sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
     while len(_WORKSPACES) >= PROJECTED_CACHE_SIZE:
@@ -52,6 +53,14 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
 
 
 _WORKSPACES: dict[tuple, tuple] = {}
+
+
+def _touch(cache: dict, key) -> None:
+    """Mark a cache entry as just used (the least recently used is dropped when the cache is full)."""
+    try:
+        cache[key] = cache.pop(key)
+    except KeyError:                                     # another thread dropped it meanwhile
+        pass
 
 
 def clear_caches() -> None:
@@ -80,6 +89,7 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     table = _table(model)
     hit = _PROJECTED.get(key)
     if hit is not None and hit[0] is model and hit[1] == table:
+        _touch(_PROJECTED, key)
         return hit[2]
     frames = model.fk(q)
     p, rot = frames[:, :3, 3], frames[:, :3, :3]
