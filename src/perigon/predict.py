@@ -67,6 +67,7 @@ def clear_caches() -> None:
     """Forget the kept workspaces and projected Jacobians (for benchmarks timing a cold start)."""
     _WORKSPACES.clear()
     _PROJECTED.clear()
+    _GAINS.clear()
 
 
 def _table(model: RobotModel) -> bytes:
@@ -158,6 +159,29 @@ def noise_floor_mm(model: RobotModel, q: np.ndarray, noise) -> float:
     """RMS [mm] that a tracker validation shows even for a perfect model: the robot's repeatability
     (``noise.joint_sigma_rad`` on every joint, through the flange position's joint Jacobian) and the
     tracker's per-axis noise (``noise.tracker_sigma_mm``), at the configurations q."""
-    jq = model.joint_jacobian(q)[:, :3, :]
-    rep2 = noise.joint_sigma_rad ** 2 * float(np.mean(np.einsum("nik,nik->n", jq, jq)))
+    rep2 = noise.joint_sigma_rad ** 2 * _joint_gain2(model, q)
     return float(np.sqrt(rep2 + 3.0 * noise.tracker_sigma_mm ** 2))
+
+
+_GAINS: dict[tuple, tuple] = {}
+
+
+def _joint_gain2(model: RobotModel, q: np.ndarray) -> float:
+    """Mean over q of |d flange position / d joints|^2 [mm^2/rad^2] (Frobenius), kept for the same
+    model object at the same configurations (every calibration of a session asks it)."""
+    q = np.asarray(q, dtype=float)
+    key = (id(model), q.shape, q.tobytes())
+    table = _table(model)
+    hit = _GAINS.get(key)
+    if hit is not None and hit[0] is model and hit[1] == table:
+        _touch(_GAINS, key)
+        return hit[2]
+    jq = model.joint_jacobian(q)[:, :3, :]
+    gain2 = float(np.mean(np.einsum("nik,nik->n", jq, jq)))
+    while len(_GAINS) >= PROJECTED_CACHE_SIZE:
+        try:
+            del _GAINS[next(iter(_GAINS))]
+        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
+            break
+    _GAINS[key] = (model, table, gain2)
+    return gain2
