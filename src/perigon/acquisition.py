@@ -104,20 +104,22 @@ def _load_inputs(rig_path: str, plan_path: str):
     return rig, nominal, plan, saved_rig
 
 
+def _newline_before(fh, pos: int) -> int:
+    """Offset just after the last line end before byte ``pos`` of the open file ``fh`` (0 if none)."""
+    while pos > 0:
+        start = max(0, pos - 65536)
+        fh.seek(start)
+        k = fh.read(pos - start).rfind(b"\n")
+        if k >= 0:
+            return start + k + 1
+        pos = start
+    return 0
+
+
 def _complete_length(path: Path) -> int:
     """Bytes of ``path`` up to and including its last line end (the rest is a torn last line)."""
-    size = path.stat().st_size
     with open(path, "rb") as fh:
-        end = size
-        while end > 0:
-            start = max(0, end - 65536)
-            fh.seek(start)
-            block = fh.read(end - start)
-            k = block.rfind(b"\n")
-            if k >= 0:
-                return start + k + 1
-            end = start
-    return 0
+        return _newline_before(fh, path.stat().st_size)
 
 
 def _line_start(path: Path, end: int) -> int:
@@ -127,25 +129,9 @@ def _line_start(path: Path, end: int) -> int:
         while pos > 0:
             start = max(0, pos - 65536)
             fh.seek(start)
-            block = fh.read(pos - start)
-            stripped = block.rstrip(b"\r\n \t")
+            stripped = fh.read(pos - start).rstrip(b"\r\n \t")
             if stripped:
-                k = stripped.rfind(b"\n")
-                if k >= 0:
-                    return start + k + 1
-                if start == 0:
-                    return 0
-                pos = start + len(stripped)
-                # the line goes on before this block: look further back
-                while pos > 0:
-                    start = max(0, pos - 65536)
-                    fh.seek(start)
-                    block = fh.read(pos - start)
-                    k = block.rfind(b"\n")
-                    if k >= 0:
-                        return start + k + 1
-                    pos = start
-                return 0
+                return _newline_before(fh, start + len(stripped))
             pos = start
     return 0
 

@@ -48,13 +48,15 @@ def method_section(name: str, res) -> str:
             f"<details open><summary>Left out, and why</summary><ul>{reasons}{dirs}</ul></details>")
 
 
+def parameter_names(result: DemoResult) -> list[str]:
+    """Every robot parameter any method reports, in the order the methods first name them."""
+    return list(dict.fromkeys(r["name"] for res in result.results.values()
+                              for r in res.calibration.robot_rows()))
+
+
 def parameter_table(result: DemoResult) -> tuple[list[str], list[list]]:
     preset = preset_errors(result.simulation)
-    names = []
-    for res in result.results.values():
-        for r in res.calibration.robot_rows():
-            if r["name"] not in names:
-                names.append(r["name"])
+    names = parameter_names(result)
     headers = ["parameter", "unit", "preset error"]
     for m in result.results:
         headers += [f"{m} identified", f"{m} std"]
@@ -76,11 +78,7 @@ def parameter_csv(result: DemoResult) -> str:
     """parameters.csv: numbers in the numeric columns only (empty where a method could not identify
     a parameter), and each method's status of the parameter in a column of its own."""
     preset = preset_errors(result.simulation)
-    names = []
-    for res in result.results.values():
-        for r in res.calibration.robot_rows():
-            if r["name"] not in names:
-                names.append(r["name"])
+    names = parameter_names(result)
     headers = ["parameter", "unit", "preset_error"]
     for m in result.results:
         headers += [f"{m}_identified", f"{m}_std", f"{m}_status"]
