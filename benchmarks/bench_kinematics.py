@@ -428,6 +428,36 @@ def targets(rows: list[Row], quick: bool) -> list[str]:
     return out
 
 
+def fk_breakdown(params: np.ndarray, big_n: int, repeats: int = 5) -> list[str]:
+    """Where the batch FK's time goes, microseconds per configuration (best of ``repeats``): the
+    joint factors exp(-i phi) of a block (`_joint_rotors`: one tan and seven elementwise passes
+    over its n angles), one joint's two passes (the complex multiplication of the column pair by
+    Rz, the product with the constant 4x4), and the whole `forward` (which also writes the
+    (N, 4, 4) output), on blocks of `FK_BLOCK` configurations."""
+    chain = kin._chain("dh", params)
+    m = min(kin.FK_BLOCK, big_n)
+    q = np.random.default_rng(SEED).uniform(-np.pi, np.pi, (m, chain.n))
+    t, h, w = np.empty((chain.n, m)), np.empty((chain.n, m)), np.empty((chain.n, m), complex)
+    frame, other = np.empty((m, 3, 4)), np.empty((m, 3, 4))
+    frame[:] = np.eye(3, 4)
+    z, rows, rows2 = kin._columns01(frame), frame.reshape(-1, 4), other.reshape(-1, 4)
+    kin._joint_rotors(chain, q, t, h, w)
+    wj = w[1][:, None]
+
+    def one_joint():
+        np.multiply(z, wj, out=z)
+        np.matmul(rows, chain.factors[1], out=rows2)
+
+    q_all = np.random.default_rng(SEED).uniform(-np.pi, np.pi, (big_n, chain.n))
+    rotors, joint, total = time_interleaved([(lambda: kin._joint_rotors(chain, q, t, h, w), m), (one_joint, m),
+                                             (lambda: kin.forward("dh", params, q_all), big_n)],
+                                            repeats=repeats)
+    rest = total - rotors - chain.n * joint
+    return [f"batch FK N={big_n} in blocks of {m}, us/config: joint factors (cos, sin) {rotors:.3f}, one joint "
+            f"(column-pair rotation + 4x4 product) {joint:.4f} x {chain.n} joints = {chain.n * joint:.3f}, "
+            f"the rest (output, views, Python) {rest:.3f}; total {total:.3f}"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (smoke test)")
@@ -449,6 +479,11 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_rows(rows))
     print()
+    if not args.quick:
+        with blas.limit(1):
+            for line in fk_breakdown(load_robot(ROBOT).params, 100_000):
+                print(line)
+        print()
     for line in targets(rows, args.quick):
         print(line)
     return 0
