@@ -72,9 +72,8 @@ def main() -> None:
         value = t_cal if what == "calibrate" else t_sol
         print(f"{method:10}  {t_cal:14.1f}  {t_sol:11.1f}  {what + ' <= ' + f'{limit:g}':>14}  "
               f"{'met' if value <= limit else 'MISSED'}")
-    cons, kinds = build_constraints("tracker", ses)
-    problem = Problem(nominal, cons, default_candidates(nominal))
-    sel = select_parameters(problem, kinds=kinds)
+    problem = Problem(nominal, build_constraints("tracker", ses), default_candidates(nominal))
+    sel = select_parameters(problem)
     lo, med, hi = spread_ms(lambda: solve(problem, sel.kept))
     print(f"tracker solver, 25 runs in a row: min {lo:.1f} ms, median {med:.1f} ms, max {hi:.1f} ms "
           f"(max/median {hi / med:.2f}; load average {os.getloadavg()[0]:.2f} at the end)")
