@@ -35,6 +35,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import blas
 from .constraints.base import ROBOT, State, starting_values
 from .constraints.spots import BeamSpots
 from .constraints.table import TableGeometry
@@ -383,6 +384,7 @@ class PlanResult:
 DEFAULT_MAX_TILT_DEG = 45.0
 
 
+@blas.one_thread          # thousands of small eigen-decompositions: BLAS threads only fight other work
 def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placements: int = 3,
                max_tilt_deg: float = DEFAULT_MAX_TILT_DEG,
                index: str = DEFAULT_INDEX, candidates: int = 400, seed: int = 0, laser_free: bool = True,
@@ -463,6 +465,7 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
                       paper_predicted_mm=paper_pred, paper_note=note)
 
 
+@blas.one_thread
 def plan_index(nominal: RobotModel, rig: Rig, plan: Plan, index: str = DEFAULT_INDEX, *, laser_free: bool = True,
                seed: int = 0, prior: Prior | None = None, objective_names: list[str] | None = None,
                detail: bool = False):
