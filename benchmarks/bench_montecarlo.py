@@ -12,7 +12,13 @@ each run is printed, and on a machine shared with other work the wall time of a 
 twice its CPU time over two cores. The CPU time per trial is the figure that other work changes
 least; "CPU / 2" is what the run would take on two otherwise idle cores if the trials kept both busy.
 
-Run: python benchmarks/bench_montecarlo.py [TRIALS] [--repeat R]
+With ``--where N`` it also runs N trials in this process and prints where a trial's CPU time goes
+(each part's own time, its callees in other parts excluded): the simulation, the constraints'
+evaluations (residuals and Jacobians), the solver around them, the identifiability selection, the
+report of a calibration (predicted accuracy, the [calibration] table), the rest of `calibrate`
+(building the constraints and the problem), the validation, and the rest of the trial.
+
+Run: python benchmarks/bench_montecarlo.py [TRIALS] [--repeat R] [--where N]
 """
 from __future__ import annotations
 
@@ -50,10 +56,59 @@ def run_once(trials: int, workers: int) -> tuple[float, float, float, float, str
     return elapsed, cpu, load, os.getloadavg()[0], res.stdout
 
 
+def where_the_time_goes(trials: int) -> list[str]:
+    """CPU time per trial [ms] of each part (exclusive), over ``trials`` trials after one warm-up."""
+    from perigon import calibrate as cal_mod, identify, montecarlo, validate
+    from perigon.sim import run as sim_run
+
+    own: dict[str, float] = {}
+    stack: list[list] = []
+
+    def timed(owner, name, label):
+        fn = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            stack.append([label, time.process_time(), 0.0])
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                label_, t0, inner = stack.pop()
+                spent = time.process_time() - t0
+                own[label_] = own.get(label_, 0.0) + spent - inner
+                if stack:
+                    stack[-1][2] += spent
+        setattr(owner, name, wrapper)
+
+    timed(montecarlo, "run_trial", "rest of the trial")
+    timed(sim_run, "simulate", "simulation")
+    timed(cal_mod, "calibrate", "calibrate: building constraints and problem")
+    timed(identify.Problem, "evaluate", "calibrate: constraint evaluations")
+    timed(cal_mod, "solve", "calibrate: solver around them")
+    timed(cal_mod, "select_nuisance", "calibrate: selection")
+    timed(cal_mod, "select_parameters", "calibrate: selection")
+    timed(cal_mod, "finish", "calibrate: report (prediction, table)")
+    timed(validate, "validate", "validation")
+    spec = lambda seed: montecarlo.TrialSpec(seed=seed, methods=("pec", "radius", "tracker", "combined"),
+                                             sets=10, tracker_points=50)
+    montecarlo.run_trial(spec(0))
+    own.clear()
+    t0 = time.process_time()
+    for seed in range(1, trials + 1):
+        montecarlo.run_trial(spec(seed))
+    total = (time.process_time() - t0) / trials * 1e3
+    lines = [f"where a trial's CPU time goes ({trials} trials in one process, ms per trial, each part without "
+             f"its callees): total {total:.1f}"]
+    for label, spent in sorted(own.items(), key=lambda kv: -kv[1]):
+        lines.append(f"  {label:45s} {spent / trials * 1e3:6.1f}")
+    return lines
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("trials", nargs="?", type=int, default=TARGET_TRIALS)
     parser.add_argument("--repeat", type=int, default=1, help="runs; the best wall time is judged")
+    parser.add_argument("--where", type=int, default=0, metavar="N",
+                        help="also run N trials in this process and print where their CPU time goes")
     args = parser.parse_args()
     trials = args.trials
     workers = min(2, os.cpu_count() or 1)
@@ -72,6 +127,10 @@ def main() -> int:
           f"{wall * scale:.1f} s wall{note} -> {verdict}")
     print()
     print(out.rstrip())
+    if args.where:
+        print()
+        for line in where_the_time_goes(args.where):
+            print(line)
     return 0
 
 
