@@ -68,6 +68,7 @@ class _Chain:
     lever_links: np.ndarray          # (5, n) link whose origin the screw axis passes through
     cos_beta: np.ndarray | None      # (n, 1) cos(beta), sin(beta) where some beta is not zero, else None
     sin_beta: np.ndarray | None
+    plain_dh: tuple | None           # standard DH without beta: per joint (theta, a, d, ca, sa), else None
 
 
 def _build_chain(convention: str, params: np.ndarray) -> _Chain:
@@ -92,7 +93,9 @@ def _build_chain(convention: str, params: np.ndarray) -> _Chain:
     beta = params[:, BETA:BETA + 1]
     has_beta = bool(np.any(beta))
     return _Chain(convention, params.shape[0], params, -theta, -0.5 * theta, factors, tuple(joints),
-                  links, columns, levers, np.cos(beta) if has_beta else None, np.sin(beta) if has_beta else None)
+                  links, columns, levers, np.cos(beta) if has_beta else None, np.sin(beta) if has_beta else None,
+                  tuple((j[0], j[1], j[2], j[4], j[5]) for j in joints)
+                  if convention == "dh" and not has_beta else None)
 
 
 _SCREWS: dict[tuple[str, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -326,12 +329,44 @@ _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 # Rz mixes only columns 0 and 1, and a joint without beta has K = Tz Tx Rx (Rx mixes columns 1, 2).
 
 
+def _pose_plain_dh(joints: tuple, q) -> tuple:
+    """`_pose_scalar` of a standard-DH chain without betas (every joint Rz Tz Tx Rx): the same
+    numbers, without the branches (the one-pose FK of a nominal robot, a few microseconds)."""
+    cos, sin = math.cos, math.sin
+    theta, a, d, ca, sa = joints[0]
+    f = q[0] + theta
+    c = cos(f)
+    s = sin(f)
+    r00, r01, r02, px = c, -ca * s, sa * s, a * c
+    r10, r11, r12, py = s, ca * c, -sa * c, a * s
+    r20, r21, r22, pz = 0.0, sa, ca, d
+    for (theta, a, d, ca, sa), qj in zip(joints[1:], q[1:]):
+        f = qj + theta
+        c = cos(f)
+        s = sin(f)
+        u0x = c * r00 + s * r01
+        u1x = c * r01 - s * r00
+        u0y = c * r10 + s * r11
+        u1y = c * r11 - s * r10
+        u0z = c * r20 + s * r21
+        u1z = c * r21 - s * r20
+        px += a * u0x + d * r02
+        py += a * u0y + d * r12
+        pz += a * u0z + d * r22
+        r00, r01, r02 = u0x, ca * u1x + sa * r02, ca * r02 - sa * u1x
+        r10, r11, r12 = u0y, ca * u1y + sa * r12, ca * r12 - sa * u1y
+        r20, r21, r22 = u0z, ca * u1z + sa * r22, ca * r22 - sa * u1z
+    return (r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0)
+
+
 def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
     """Flange pose of one joint vector q (n floats, rad) as 16 floats, row-major 4x4 [mm].
 
     With ``axes`` (a list), appends each joint's axis and a point on it, (ux, uy, uz, ox, oy, oz),
     in world coordinates: what the joint Jacobian needs. Raises ValueError on an infinite angle.
     """
+    if axes is None and chain.plain_dh is not None:
+        return _pose_plain_dh(chain.plain_dh, q)
     cos, sin = math.cos, math.sin
     joints = chain.joints
     theta, a, d, plain, ca, sa = joints[0][:6]
@@ -442,7 +477,7 @@ def forward(convention: str, params: np.ndarray, q: np.ndarray) -> np.ndarray:
     q = _joint_vectors(q, chain.n)
     if q.shape[0] == 1:
         try:
-            return np.array(_pose_scalar(chain, q[0].tolist()), dtype=float).reshape(1, 4, 4)
+            return np.fromiter(_pose_scalar(chain, q[0].tolist()), float, 16).reshape(1, 4, 4)
         except ValueError:                          # math.cos(inf): let NumPy give nan
             pass
     if q.shape[0] > MEMO_MAX_N:
@@ -466,7 +501,7 @@ def forward_single(convention: str, params: np.ndarray, q: np.ndarray) -> np.nda
     if q.ndim != 1 or q.shape[0] != chain.n:
         raise ValueError(f"q must have shape ({chain.n},), got {q.shape}")
     try:
-        return np.array(_pose_scalar(chain, q.tolist()), dtype=float).reshape(4, 4)
+        return np.fromiter(_pose_scalar(chain, q.tolist()), float, 16).reshape(4, 4)
     except ValueError:                              # math.cos(inf): let NumPy give nan
         return _forward_batch(chain, q[None])[0]
 
