@@ -458,6 +458,26 @@ def fk_breakdown(params: np.ndarray, big_n: int, repeats: int = 5) -> list[str]:
             f"the rest (output, views, Python) {rest:.3f}; total {total:.3f}"]
 
 
+def jacobian_breakdown(params: np.ndarray, big_n: int, repeats: int = 5) -> list[str]:
+    """Where a small batch's identification Jacobian spends its time, microseconds per call (best
+    of ``repeats``): the link frames (`_frames`), their structure-of-arrays copy, the columns
+    (`_param_jacobian_block_dh`), and the whole `param_jacobian` (checks and allocations too)."""
+    chain = kin._chain("dh", params)
+    q = np.random.default_rng(SEED).uniform(-np.pi, np.pi, (big_n, chain.n))
+    frames = kin._frames(chain, q)
+    soa = np.ascontiguousarray(frames.transpose(0, 2, 3, 1))
+    out = np.empty((big_n, 6, 5 * chain.n))
+    parts = time_interleaved([(lambda: kin._frames(chain, q), 1),
+                              (lambda: np.ascontiguousarray(frames.transpose(0, 2, 3, 1)), 1),
+                              (lambda: kin._param_jacobian_block_dh(chain, soa, out), 1),
+                              (lambda: kin.param_jacobian("dh", params, q), 1)], repeats=repeats)
+    frames_us, copy_us, columns_us, total_us = parts
+    return [f"identification Jacobian N={big_n}, us per call: link frames {frames_us:.1f}, their copy "
+            f"structure-of-arrays {copy_us:.1f}, the columns {columns_us:.1f}, the rest (checks, "
+            f"allocations) {total_us - frames_us - copy_us - columns_us:.1f}; total {total_us:.1f} "
+            f"({total_us / big_n:.3f} us/config)"]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (smoke test)")
@@ -481,7 +501,8 @@ def main(argv: list[str] | None = None) -> int:
     print()
     if not args.quick:
         with blas.limit(1):
-            for line in fk_breakdown(load_robot(ROBOT).params, 100_000):
+            params = load_robot(ROBOT).params
+            for line in fk_breakdown(params, 100_000) + jacobian_breakdown(params, 50):
                 print(line)
         print()
     for line in targets(rows, args.quick):
