@@ -215,11 +215,11 @@ def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
         # (Rz changes only columns 0 and 1: times w, then times conj(w) = 1/w)
         for j in range(n):
             np.multiply(g_z[j], w[j], out=g_z[j])
-            np.matmul(g_rows[j], factors[j], out=g_rows[j + 1])
+            np.dot(g_rows[j], factors[j], out=g_rows[j + 1])     # 2-D: dot is ~0.7 us faster than matmul
         np.multiply(g_z[:n], np.conj(w), out=g_z[:n])
     else:                                         # G[j+1] = (G[j] K_j) Rz
         for j in range(n):
-            np.matmul(g_rows[j], factors[j], out=g_rows[j + 1])
+            np.dot(g_rows[j], factors[j], out=g_rows[j + 1])
             np.multiply(g_z[j + 1], w[j], out=g_z[j + 1])
     return g
 
@@ -310,7 +310,7 @@ def _forward_batch(chain: _Chain, q: np.ndarray) -> np.ndarray:
         for j in range(n):
             if dh:                                # frame <- frame Rz K_j
                 np.multiply(views[k][0], wv[j], out=views[k][0])
-            np.matmul(views[k][1], chain.factors[j], out=views[1 - k][1])
+            np.dot(views[k][1], chain.factors[j], out=views[1 - k][1])
             k = 1 - k
             if not dh:                            # frame <- frame K_j Rz
                 np.multiply(views[k][0], wv[j], out=views[k][0])
@@ -604,7 +604,8 @@ def _param_jacobian_block_dh(chain: _Chain, f: np.ndarray, out: np.ndarray) -> N
     """`_param_jacobian_block` for standard DH. Every rotational screw is an axis of a link frame
     (theta_j: z_{j-1} through o_{j-1}; alpha_j: x_j, beta_j: y_j, both through o_j), so one cross
     product of every frame's three axes with its lever (tip - origin) gives them all, with no
-    gather of axes and levers; a joint's alpha with a beta turns about x_j cos(beta) + z_j sin(beta)."""
+    gather of axes and levers; a joint's alpha with a beta turns about x_j cos(beta) + z_j sin(beta),
+    whose screw is the same combination of the screws of x_j and z_j (the cross product is linear)."""
     n, big_n = chain.n, f.shape[-1]
     by_row = f.transpose(1, 0, 2, 3)                                   # (component, link, column, N)
     axes = by_row[:, :n + 1, :3]                                       # (3, n + 1, axis, N)
@@ -621,10 +622,10 @@ def _param_jacobian_block_dh(chain: _Chain, f: np.ndarray, out: np.ndarray) -> N
     jac[:3, D] = axes[:, :n, 2]
     jac[3:, 0:3:2] = 0.0
     if chain.cos_beta is not None:
-        x_m = axes[:, 1:, 0] * chain.cos_beta
-        x_m += chain.sin_beta * axes[:, 1:, 2]
-        jac[3:, ALPHA] = x_m
-        _cross_into(x_m, lever[:, 1:, 0], jac[:3, ALPHA], np.empty((n, big_n)))
+        np.multiply(axes[:, 1:, 0], chain.cos_beta, out=jac[3:, ALPHA])
+        jac[3:, ALPHA] += chain.sin_beta * axes[:, 1:, 2]
+        np.multiply(screw[:, 1:, 0], chain.cos_beta, out=jac[:3, ALPHA])
+        jac[:3, ALPHA] += chain.sin_beta * screw[:, 1:, 2]
     jac[:3, A] = jac[3:, ALPHA]
     out[...] = jac.reshape(6 * 5 * n, big_n).T.reshape(big_n, 6, 5 * n)
 
