@@ -65,10 +65,21 @@ def main() -> None:
     predicted = np.array([calibrated.fk(q)[:3, 3] for q in data["q_val"]])
     print(json.dumps({"fk_gap_mm": gap, "time_ms": best * 1e3, "predicted_mm": predicted.tolist(),
                       "n_params": int(res.x.size), "n_evaluations": int(res.nfev), "converged": bool(res.success),
-                      "runs": max(1, repeats), "version": f"pybotics {getattr(pybotics, '__version__', '?')}"}))
+                      "runs": max(1, repeats), "version": f"pybotics {_version()}"}))
+
+
+def _version() -> str:
+    """pybotics's installed version (the package has no __version__ attribute)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pybotics")
+    except PackageNotFoundError:
+        return "(version unknown)"
 
 
 if __name__ == "__main__":
     warnings.simplefilter("ignore")
     np.seterr(all="ignore")
     main()
+
