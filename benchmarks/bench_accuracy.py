@@ -17,7 +17,9 @@ Rows:
 * tracker with a reflector at (20, -10, 60) mm in the flange frame, unknown (target <= 0.03 mm);
 * combined on the planned session with the plate radius 5 um off rig.toml and PSD1 0.05 mm off the
   table axis, and with the table placed 0.5 mm / 0.05 deg (sigma) away from where the plan says;
-* the paper's Table 1 robot on the planned session.
+* the paper's Table 1 robot on the planned session;
+* combined on the planned session with the plate radius 5, 10, 20, 50 um off (how well R must be known);
+* the worst planned draw's robot again with 50 other noise draws: is the worst draw its robot or its noise?
 
 Run:  python benchmarks/bench_accuracy.py [--draws N] [--json]
 """
@@ -26,8 +28,10 @@ from __future__ import annotations
 import json
 import math
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -36,9 +40,10 @@ from perigon.model import load_robot
 from perigon.planning import plan_poses
 from perigon.rig import default_rig
 from perigon.sim.run import simulate
+from perigon.sim.world import random_robot
 from perigon.validate import validate
 
-SEEDS = tuple(range(100, 112))
+SEEDS = tuple(range(100, 140))
 ROBOT = "er3b-c30"
 REFLECTOR_MM = (20.0, -10.0, 60.0)
 
@@ -61,10 +66,13 @@ class Outcome:
 
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
-            tracker: bool = False) -> Outcome:
+            tracker: bool = False, noise_seed: int | None = None) -> Outcome:
+    """One draw: the robot and laser mounting of ``seed``, the noise (and validation points) of
+    ``noise_seed`` (default: the same seed)."""
     options = dict(laser_error(seed))
     options.update(world or {})
-    sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed, plan=plan, world_options=options)
+    sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed if noise_seed is None else noise_seed, plan=plan,
+                   world_options=options)
     session = Session(nominal=nominal, nominal_id=ROBOT, rig=sim.world.rig, measurements=sim.measurements,
                       tracker=sim.tracker_calibration if tracker else None)
     cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"))
@@ -126,7 +134,33 @@ def run(draws: int = len(SEEDS), progress=None) -> dict:
         world={"placement_error_mm": 0.5, "placement_tilt_deg": 0.05})
     t1 = [run_one(nominal, rig, "combined", 0, plan=planned, errors="paper-table1")]
     out["rows"]["combined, planned, paper Table 1 (seed 0)"] = {**summarise(t1), "method": "combined"}
+    for um in RADIUS_ERRORS_UM:
+        row(f"combined, planned, R {um:g} um off", "combined", plan=planned, world={"radius_error_mm": um / 1000})
+    out["noise_study"] = noise_study(nominal, rig, planned, out["rows"]["combined, planned"])
+    say("noise study: done")
     return out
+
+
+#: plate radius errors of the R rows [um]: how well R must be known
+RADIUS_ERRORS_UM = (5.0, 10.0, 20.0, 50.0)
+#: other noise draws of the worst planned robot (seeds NOISE_SEED0, NOISE_SEED0 + 1, ...)
+NOISE_DRAWS = 50
+NOISE_SEED0 = 10_000
+
+
+def noise_study(nominal, rig, planned, planned_row: dict) -> dict:
+    """Is the worst planned draw its robot or its noise? The same true robot and laser mounting
+    again, with `NOISE_DRAWS` other draws of the noise (and of the validation points)."""
+    worst = int(np.argmax(planned_row["after_tool_mm"]))
+    seed = SEEDS[worst]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "robot.toml"
+        random_robot(nominal, seed).save(path)
+        a = np.array([run_one(nominal, rig, "combined", seed, plan=planned, errors=str(path),
+                              noise_seed=NOISE_SEED0 + k).after_tool for k in range(NOISE_DRAWS)])
+    return {"seed": seed, "after_tool_mm": planned_row["after_tool_mm"][worst], "draws": NOISE_DRAWS,
+            "mean_mm": float(a.mean()), "p90_mm": float(np.quantile(a, 0.9)), "max_mm": float(a.max()),
+            "above_0.040": int(np.sum(a > 0.040))}
 
 
 def render(res: dict) -> str:
@@ -134,13 +168,13 @@ def render(res: dict) -> str:
              "length +-0.3 mm, every angle +-0.05 deg, laser mounting +-0.2 mm / +-0.1 deg, d6 and the mounting "
              "unknown; 10 sets, 50 held-out tracker points; mean errors in mm; 'tool' = after base and TCP fit "
              f"(the figure to read), 'reg' = after base fit; planning took {res['plan_s']:.1f} s",
-             f"{'row':<56} {'tool after, each draw (mm)':<28} {'max':>6} {'red. reg':>9} {'red. tool':>9} "
+             f"{'row':<56} {'tool after, each draw (mm)':<28} {'mean':>6} {'max':>6} {'red. reg':>9} {'red. tool':>9} "
              f"{'worse reg/tool':>14} {'worst':>7} {'pred. +-30%':>11}"]
     for name, r in res["rows"].items():
         each = " ".join(f"{v:.3f}" for v in r["after_tool_mm"])
         if len(each) > 27:
             each = f"{min(r['after_tool_mm']):.3f} .. {max(r['after_tool_mm']):.3f}"
-        lines.append(f"{name:<56} {each:<28} {r['after_tool_max_mm']:6.3f} {r['reduction_reg_pct_mean']:8.1f}% "
+        lines.append(f"{name:<56} {each:<28} {r['after_tool_mean_mm']:6.3f} {r['after_tool_max_mm']:6.3f} {r['reduction_reg_pct_mean']:8.1f}% "
                      f"{r['reduction_tool_pct_mean']:8.1f}% {r['worse_reg']:>6}/{r['worse_tool']:<7} "
                      f"{min(r['worst_reg_pct'], r['worst_tool_pct']):6.1f}% "
                      f"{r['predicted_within_30pct']:>5}/{r['draws']}")
@@ -148,6 +182,12 @@ def render(res: dict) -> str:
     lines.append(f"noise floor (the true robot, after base and TCP fit): {floor:.3f} mm; 'worst' = the smallest "
                  "reduction over the draws (negative: made worse); 'pred.' = draws where the predicted RMS error "
                  "after base and TCP fit (from the covariances alone) is within 30 % of the measured RMS")
+    ns = res.get("noise_study")
+    if ns:
+        lines.append(f"the worst planned draw (seed {ns['seed']}, {ns['after_tool_mm']:.3f} mm) again with {ns['draws']} "
+                     f"other noise draws (same robot and laser mounting): mean {ns['mean_mm']:.3f} mm, 90th percentile "
+                     f"{ns['p90_mm']:.3f} mm, max {ns['max_mm']:.3f} mm, above 0.040 mm on {ns['above_0.040']} of "
+                     f"{ns['draws']}")
     return "\n".join(lines)
 
 

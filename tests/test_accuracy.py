@@ -77,7 +77,7 @@ def test_predicted_accuracy_matches_the_measured_on_a_planned_session(sessions):
 
 def test_tracker_with_an_unknown_reflector_offset(tmp_path, capsys):
     """A tracker measures a reflector 20, -10, 60 mm from the flange: estimated, and the TCP-aware
-    validation is tracker class (bench_accuracy: 0.021-0.026 mm over 12 random robots)."""
+    validation is tracker class (bench_accuracy: 0.021-0.026 mm over 40 random robots)."""
     sim = tmp_path / "sim"
     assert main(["simulate", "--out", str(sim), "--errors", "random", "--seed", "5",
                  "--tracker-tool", "20,-10,60"]) == 0
