@@ -195,19 +195,24 @@ def _joint_rotors(chain: _Chain, q: np.ndarray, t: np.ndarray, h: np.ndarray, w:
 
 
 def _columns01(frames: np.ndarray) -> np.ndarray:
-    """The complex view C0 + i C1 (..., 3) of frames (..., 3, 4)."""
+    """The complex view C0 + i C1 (...) of frames (..., 4) whose last axis is a row's four columns."""
     return frames.view(complex)[..., 0]
 
 
 def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
-    """World frames of every link, G (n + 1, N, 3, 4): G[0] = [I | 0], G[j] = top rows of T_1...T_j."""
+    """World frames of every link, G (n + 1, N, 3, 4): G[0] = [I | 0], G[j] = top rows of T_1...T_j.
+
+    Computed row-major by frame row, (n + 1, 3, N, 4), and returned as a view in the order above:
+    a frame row's column pair (C0 + i C1) of all N configurations is then one complex array of
+    stride one row, whose product with the joint rotors runs along N, not three rows at a time
+    (11 -> 7 us for N = 2048); the constant factor is still one (3N, 4) x (4, 4) product."""
     n, big_n = chain.n, q.shape[0]
-    g = np.empty((n + 1, big_n, 3, 4))
-    g[0] = _IDENTITY34
+    g = np.empty((n + 1, 3, big_n, 4))
+    g[0] = _IDENTITY34[:, None, :]
     t, h = np.empty((n, big_n)), np.empty((n, big_n))
     w = np.empty((n, big_n), complex)
     _joint_rotors(chain, q, t, h, w)
-    w = w[:, :, None]
+    w = w[:, None, :]
     g_z, g_rows = _columns01(g), g.reshape(n + 1, 3 * big_n, 4)
     factors = chain.factors
     if chain.convention == "dh":                 # G[j+1] = (G[j] Rz) K_j
@@ -221,7 +226,7 @@ def _frames(chain: _Chain, q: np.ndarray) -> np.ndarray:
         for j in range(n):
             np.dot(g_rows[j], factors[j], out=g_rows[j + 1])
             np.multiply(g_z[j + 1], w[j], out=g_z[j + 1])
-    return g
+    return g.transpose(0, 2, 1, 3)
 
 
 _IDENTITY34 = np.eye(3, 4)
