@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lru
+
 PARAM_KINDS = ("a", "alpha", "d", "theta", "beta")
 LENGTH_KINDS = frozenset({"a", "d"})
 CONVENTIONS = ("dh", "mdh")
@@ -141,12 +143,7 @@ def _chain(convention: str, params: np.ndarray) -> _Chain:
         if params.ndim != 2 or params.shape[1] != 5:
             raise ValueError(f"params must have shape (n, 5), got {params.shape}")
         chain = _build_chain(convention, params)
-        while len(_CHAINS) >= CHAIN_CACHE_SIZE:
-            try:
-                del _CHAINS[next(iter(_CHAINS))]
-            except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-                break
-        _CHAINS[key] = chain
+        lru.put(_CHAINS, key, chain, CHAIN_CACHE_SIZE)
     return chain
 
 
@@ -253,14 +250,6 @@ class _MemoEntry:
 _MEMO: dict[tuple, _MemoEntry] = {}
 
 
-def _touch(cache: dict, key) -> None:
-    """Mark a cache entry as just used (the least recently used is dropped when the cache is full)."""
-    try:
-        cache[key] = cache.pop(key)
-    except KeyError:                                     # another thread dropped it meanwhile
-        pass
-
-
 def _memo(chain: _Chain, q: np.ndarray) -> _MemoEntry:
     """The memo entry of a (small) batch: keyed by the convention and the bytes of the parameter
     table and of q, so that equal numbers hit whatever arrays hold them; callers get copies of
@@ -268,15 +257,10 @@ def _memo(chain: _Chain, q: np.ndarray) -> _MemoEntry:
     key = (chain.convention, chain.params.tobytes(), q.shape, q.tobytes())
     entry = _MEMO.get(key)
     if entry is not None:
-        _touch(_MEMO, key)
+        lru.touch(_MEMO, key)
         return entry
     entry = _MemoEntry()
-    while len(_MEMO) >= MEMO_SIZE:
-        try:
-            del _MEMO[next(iter(_MEMO))]
-        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-            break
-    _MEMO[key] = entry
+    lru.put(_MEMO, key, entry, MEMO_SIZE)
     return entry
 
 
@@ -771,7 +755,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
                tol_mm, tol_rad, max_iter, length_scale_mm, restarts, singular_tol)
         hit = _IK_MEMO.get(key)
         if hit is not None and hit[0] in (None, seed):
-            _touch(_IK_MEMO, key)
+            lru.touch(_IK_MEMO, key)
             return _copied(hit[1])
     draws: list = []
     result = _inverse_batch(lambda qq: forward(convention, params, qq),
@@ -779,13 +763,8 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
                             tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
                             restarts=restarts, seed=seed, singular_tol=singular_tol, draws=draws)
     if key is not None:
-        while len(_IK_MEMO) >= IK_MEMO_SIZE:
-            try:
-                del _IK_MEMO[next(iter(_IK_MEMO))]
-            except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-                break
         # an answer that needed no restart drew no random start: it holds for every seed
-        _IK_MEMO[key] = (seed if draws else None, _copied(result))
+        lru.put(_IK_MEMO, key, (seed if draws else None, _copied(result)), IK_MEMO_SIZE)
     return result
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import lru
 from .model import RobotModel
 
 #: configurations of the default workspace volume (and their seed)
@@ -40,27 +41,14 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
     table = (nominal.convention, _table(nominal), np.asarray(nominal.limits, dtype=float).tobytes())
     hit = _WORKSPACES.get(key)
     if hit is not None and hit[0] is nominal and hit[1] == table:
-        _touch(_WORKSPACES, key)
+        lru.touch(_WORKSPACES, key)
         return hit[2].copy()
     q = sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
-    while len(_WORKSPACES) >= PROJECTED_CACHE_SIZE:
-        try:
-            del _WORKSPACES[next(iter(_WORKSPACES))]
-        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-            break
-    _WORKSPACES[key] = (nominal, table, q.copy())
+    lru.put(_WORKSPACES, key, (nominal, table, q.copy()), PROJECTED_CACHE_SIZE)
     return q
 
 
 _WORKSPACES: dict[tuple, tuple] = {}
-
-
-def _touch(cache: dict, key) -> None:
-    """Mark a cache entry as just used (the least recently used is dropped when the cache is full)."""
-    try:
-        cache[key] = cache.pop(key)
-    except KeyError:                                     # another thread dropped it meanwhile
-        pass
 
 
 def clear_caches() -> None:
@@ -90,7 +78,7 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     table = _table(model)
     hit = _PROJECTED.get(key)
     if hit is not None and hit[0] is model and hit[1] == table:
-        _touch(_PROJECTED, key)
+        lru.touch(_PROJECTED, key)
         return hit[2]
     frames = model.fk(q)
     p, rot = frames[:, :3, 3], frames[:, :3, :3]
@@ -111,12 +99,7 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
         out[name] = jac - qb @ (qb.T @ jac)
     for v in out.values():
         v.setflags(write=False)
-    while len(_PROJECTED) >= PROJECTED_CACHE_SIZE:
-        try:
-            del _PROJECTED[next(iter(_PROJECTED))]
-        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-            break
-    _PROJECTED[key] = (model, table, out)
+    lru.put(_PROJECTED, key, (model, table, out), PROJECTED_CACHE_SIZE)
     return out
 
 
@@ -174,14 +157,9 @@ def _joint_gain2(model: RobotModel, q: np.ndarray) -> float:
     table = _table(model)
     hit = _GAINS.get(key)
     if hit is not None and hit[0] is model and hit[1] == table:
-        _touch(_GAINS, key)
+        lru.touch(_GAINS, key)
         return hit[2]
     jq = model.joint_jacobian(q)[:, :3, :]
     gain2 = float(np.mean(np.einsum("nik,nik->n", jq, jq)))
-    while len(_GAINS) >= PROJECTED_CACHE_SIZE:
-        try:
-            del _GAINS[next(iter(_GAINS))]
-        except (KeyError, RuntimeError, StopIteration):     # another thread got there first
-            break
-    _GAINS[key] = (model, table, gain2)
+    lru.put(_GAINS, key, (model, table, gain2), PROJECTED_CACHE_SIZE)
     return gain2
