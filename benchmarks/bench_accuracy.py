@@ -73,8 +73,7 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
     options.update(world or {})
     sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed if noise_seed is None else noise_seed, plan=plan,
                    world_options=options)
-    session = Session(nominal=nominal, nominal_id=ROBOT, rig=sim.world.rig, measurements=sim.measurements,
-                      tracker=sim.tracker_calibration if tracker else None)
+    session = Session.from_simulation(sim, tracker=tracker, nominal_id=ROBOT)
     cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"))
     # the user's nominal reflector offset is its drawing's (here the true one); the calibrated model
     # brings its own estimate, as `perigon validate` takes it from the model file

@@ -45,3 +45,19 @@ def test_validate_and_load_tracker_on_real_data():
     data = perigon.load_tracker("examples/ctu-motoman/heldout-points.csv", joints="examples/ctu-motoman/joints.csv",
                                 length_unit="m")
     assert len(data) == 195 and data.time_axis == "pose number"
+
+
+def test_calibrate_session_takes_a_simulation_as_its_docstring_says():
+    """`calibrate_session(sim, ...)` with a `Simulation` (not a loaded session): the PSD data on the rig
+    as the plan placed it, and the tracker calibration points; the same answer as the session
+    `Session.from_simulation` makes."""
+    from perigon.calibrate import calibrate
+    from perigon.session import Session
+
+    sim = perigon.simulate("er3b-c30", errors="random", seed=4, sets=4, tracker_points=12)
+    cal = perigon.calibrate_session(sim, "tracker")
+    ref = calibrate(Session.from_simulation(sim), "tracker")
+    assert cal.session.rig is sim.world.rig and cal.session.tracker is sim.tracker_calibration
+    assert (cal.model.vector() == ref.model.vector()).all()
+    psd = perigon.calibrate_session(sim, "pec")
+    assert psd.session.measurements is sim.measurements

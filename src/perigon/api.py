@@ -97,10 +97,7 @@ def calibrate_session(session, method: str, **options):
     from .session import Session
 
     if not isinstance(session, Session):
-        sim = session
-        rig = sim.plan.apply_to(sim.rig) if getattr(sim, "plan", None) is not None else sim.rig
-        session = Session(nominal=sim.nominal, nominal_id=getattr(sim, "nominal_id", sim.nominal.name), rig=rig,
-                          measurements=sim.measurements, tracker=sim.tracker_calibration)
+        session = Session.from_simulation(session)
     return _calibrate(session, method, **options)
 
 

@@ -112,9 +112,8 @@ def run_demo(*, seed: int = 0, methods=DEMO_METHODS, robot: RobotModel | None = 
     say("simulating the PEC rig and the laser tracker")
     sim = simulate(nominal, rig, errors="paper-table1", sets=sets, seed=seed, tracker_points=tracker_points)
     timings["simulate"] = time.perf_counter() - t0
-    session = Session(nominal=nominal, nominal_id="er3b-c30", rig=rig, measurements=sim.measurements,
-                      tracker=sim.tracker_calibration)
-    psd_session = Session(nominal=nominal, nominal_id="er3b-c30", rig=rig, measurements=sim.measurements)
+    session = Session.from_simulation(sim, nominal_id="er3b-c30")
+    psd_session = Session.from_simulation(sim, tracker=False, nominal_id="er3b-c30")
     the_floors = floors(sim)
     floor_mm = the_floors.mean("noise")
     work = (sim.tracker.q, "the validation points")
@@ -136,8 +135,7 @@ def run_demo(*, seed: int = 0, methods=DEMO_METHODS, robot: RobotModel | None = 
         plan = shipped_plan(nominal, rig, sets)
         planned_sim = simulate(nominal, rig, errors="paper-table1", seed=seed, tracker_points=tracker_points,
                                plan=plan)
-        ses = Session(nominal=nominal, nominal_id="er3b-c30", rig=planned_sim.world.rig,
-                      measurements=planned_sim.measurements)
+        ses = Session.from_simulation(planned_sim, tracker=False, nominal_id="er3b-c30")
         say("calibrating with combined on the planned session")
         cal = calibrate(ses, "combined", workspace=(planned_sim.tracker.q, "the validation points"))
         timings[PLANNED] = time.perf_counter() - t0

@@ -32,8 +32,6 @@ METRICS = ("before_mean_mm", "after_mean_mm", "after_max_mm", "reduction_pct",
            "before_tool_mean_mm", "after_tool_mean_mm", "after_tool_max_mm", "reduction_tool_pct")
 
 
-#: true-robot choices of `perigon montecarlo --errors` (see perigon.sim.world.robot_errors)
-ERRORS = ("paper-table1", "random", "none")
 
 
 @dataclass(frozen=True)
@@ -69,10 +67,8 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     plan = spec.plan or (load_plan(spec.plan_path, n_placements=len(rig.placements)) if spec.plan_path else None)
     sim = simulate(nominal, rig, errors=spec.errors, sets=spec.sets, seed=spec.seed,
                    tracker_points=spec.tracker_points, plan=plan)
-    rig_used = plan.apply_to(rig) if plan else rig
-    psd = Session(nominal=nominal, nominal_id=spec.robot, rig=rig_used, measurements=sim.measurements)
-    full = Session(nominal=nominal, nominal_id=spec.robot, rig=rig_used, measurements=sim.measurements,
-                   tracker=sim.tracker_calibration)
+    psd = Session.from_simulation(sim, tracker=False, nominal_id=spec.robot)
+    full = Session.from_simulation(sim, nominal_id=spec.robot)
     rows = []
     for m in spec.methods:
         cal = calibrate(psd if m in PSD_ONLY else full, m)

@@ -35,6 +35,14 @@ class Session:
     datasets: dict[str, list[Any]] = field(default_factory=dict)
     inputs: list[Path] = field(default_factory=list)
 
+    @classmethod
+    def from_simulation(cls, sim, *, tracker: bool = True, nominal_id: str | None = None) -> "Session":
+        """The session a `perigon.sim.run.Simulation` gives a calibration: its PSD measurements on the
+        rig as the plan placed it (the rig file's numbers, never the simulated truth's) and, unless
+        ``tracker`` is False, its tracker calibration points."""
+        return cls(nominal=sim.nominal, nominal_id=nominal_id or sim.nominal.name, rig=sim.world.rig,
+                   measurements=sim.measurements, tracker=sim.tracker_calibration if tracker else None)
+
     @property
     def noise(self):
         """The noise the estimator assumes: the rig file's [noise], or its documented defaults."""
