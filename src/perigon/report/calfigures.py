@@ -121,10 +121,11 @@ def held_out_bars(rows: list[tuple[str, float, float]]) -> bytes:
 
 
 def montecarlo_cumulative(rows: list[dict], methods: tuple[str, ...]) -> bytes:
-    """Cumulative distribution over trials of the mean validation error, before and per method."""
-    series = {"before (nominal)": np.array([r["before_mean_mm"] for r in rows if r["method"] == methods[0]])}
+    """Cumulative distribution over trials of the mean validation error after the base and TCP fit
+    (the figure to read, as the box plot beside it), before and per method."""
+    series = {"before (nominal)": np.array([r["before_tool_mean_mm"] for r in rows if r["method"] == methods[0]])}
     for m in methods:
-        series[m] = np.array([r["after_mean_mm"] for r in rows if r["method"] == m])
+        series[m] = np.array([r["after_tool_mean_mm"] for r in rows if r["method"] == m])
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     for label, e in series.items():
@@ -135,7 +136,7 @@ def montecarlo_cumulative(rows: list[dict], methods: tuple[str, ...]) -> bytes:
         ax.step(e, np.arange(1, e.size + 1) / e.size * 100.0, where="post", lw=1.6, color=color,
                 ls="--" if label.startswith("before") else "-", label=f"{label}: median {np.median(e):.3f} mm")
     ax.set_xscale("log")
-    ax.set_xlabel("registered mean validation error of a trial (mm, log scale)")
+    ax.set_xlabel("mean validation error of a trial after base and TCP fit (mm, log scale)")
     ax.set_ylabel("trials at or below (%)")
     ax.set_ylim(0, 101)
     ax.legend(fontsize=8, loc="lower right")
