@@ -32,14 +32,12 @@ import numpy as np
 from .calibration import Calibration, calibrated_model, finish, nominal_of  # noqa: F401  (the public names)
 from .constraints.base import ROBOT, Method
 from .errors import InputError
-from .identify import (DEFAULT_THRESHOLD, LOSSES, Problem, default_candidates, parse_params, prior_vector,
+from .identify import (DEFAULT_THRESHOLD, F_SCALE, LOSSES, Problem, default_candidates, parse_params, prior_vector,
                        resolve_prior, select_nuisance, select_parameters, solve)
 from .registry import REGISTRY, method_named
 from .session import Session, load_session  # noqa: F401  (the public names)
 
 METHODS = tuple(REGISTRY)
-#: robust losses: rows beyond this many whitened sigmas are down-weighted
-F_SCALE = 3.0
 
 
 def method_options(spec: Method, options: dict) -> dict:

@@ -157,8 +157,10 @@ class CsvInput:
         except OSError as exc:
             raise InputError(f"cannot read: {exc.strerror}", path=self.path) from None
 
-    def chunks(self, size: int = CHUNK_LINES) -> Iterator[tuple[int, list[str]]]:
-        """(row number of the first line, lines) for the data lines, ``size`` at a time."""
+    def chunks(self, size: int | None = None) -> Iterator[tuple[int, list[str]]]:
+        """(row number of the first line, lines) for the data lines, ``size`` (default `CHUNK_LINES`,
+        read when called) at a time."""
+        size = size or CHUNK_LINES
         lines = self._lines()
         pending, self._pending = self._pending, []
         while True:

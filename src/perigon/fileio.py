@@ -84,10 +84,6 @@ def signals_deferred() -> Iterator[None]:
         signal.raise_signal(received[0])
 
 
-#: the former name (Ctrl-C only); kept for callers
-sigint_deferred = signals_deferred
-
-
 # ---------------------------------------------------------------------------------------------- temporaries
 
 _TEMPORARIES: set[str] = set()

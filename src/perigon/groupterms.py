@@ -255,8 +255,6 @@ def _r(v: float) -> float:
 
 
 TRACKER_DATA = "tracker_data"
-#: a session dataset that, when present, keeps a grouped calibration from fitting its geometric baseline
-NO_BASELINE = "no_tracker_baseline"
 
 
 def session_data(session):
@@ -265,7 +263,6 @@ def session_data(session):
     return got[0] if got else None
 
 
-FRAME_NAME = "tracker_frame"
 
 
 def frame_doc(rot: np.ndarray, trans: np.ndarray) -> dict:

@@ -694,6 +694,8 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
 
 
 LOSSES = ("linear", "soft_l1", "huber", "cauchy")
+#: robust losses: rows beyond this many whitened sigmas are down-weighted
+F_SCALE = 3.0
 
 
 def robust_residuals(r: np.ndarray, loss: str, f_scale: float) -> tuple[np.ndarray, np.ndarray]:

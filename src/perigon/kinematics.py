@@ -156,11 +156,6 @@ def _joint_vectors(q: np.ndarray, n: int) -> np.ndarray:
     return q
 
 
-def _check(convention: str, params: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    chain = _chain(convention, params)
-    return chain.params, _joint_vectors(q, chain.n)
-
-
 # ---------------------------------------------------------------------------------------------- batch
 
 
@@ -883,10 +878,6 @@ def _restart_range(lo: np.ndarray | None, hi: np.ndarray | None, n: int) -> tupl
     s_lo = np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi - 2 * np.pi, -np.pi))
     s_hi = np.where(np.isfinite(hi), hi, s_lo + 2 * np.pi)
     return s_lo, s_hi
-
-
-def _pose_error(convention, params, target, q, length_scale_mm):
-    return _pose_error_fn(lambda qq: forward(convention, params, qq), target, q, length_scale_mm)
 
 
 def _pose_error_fn(forward_fn, target, q, length_scale_mm):

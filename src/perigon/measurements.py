@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import InputError
-from .csvread import Columns, CsvInput, clip, to_float
+from .csvread import Columns, CsvInput, clip
 from .fileio import atomic_write_text
 from .rig import STATIONS
 
@@ -143,14 +143,6 @@ class DistanceSamples:
 # ---------------------------------------------------------------------- reading
 
 
-def _clip(text: str, limit: int = 120) -> str:
-    return clip(text, limit)
-
-
-def _float(cell: str, path: str, row: int, column: str) -> float:
-    return to_float(cell, path, row, column)
-
-
 def _first_bad(checks: list[tuple[np.ndarray, Callable[[int], InputError]]]) -> None:
     """Raise the error of the earliest row (file order) failing any check; within a row, the
     first check in list order. ``checks``: (bad mask over rows, index -> InputError)."""
@@ -218,14 +210,14 @@ def read_measurements(path: str | Path, n_joints: int = 6, *, raw_scale_mm: floa
             has_pl = ~np.isnan(place_v)
             whole_pl = ~has_pl | (place_v == np.floor(place_v))
         _first_bad([
-            (~whole_set, bad_cell("set", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+            (~whole_set, bad_cell("set", lambda c: f"must be a whole number, got {clip(repr(c), 40)}")),
             (whole_set & ((set_v < 1) | (set_v > MAX_ID)),
-             bad_cell("set", lambda c: f"set must be an integer from 1, got {_clip(repr(c), 40)}")),
-            (station < 0, bad_cell("station", lambda c: f"station must be O, A, B, C or D, got {_clip(repr(c), 40)}")),
-            (~whole_pose, bad_cell("pose", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+             bad_cell("set", lambda c: f"set must be an integer from 1, got {clip(repr(c), 40)}")),
+            (station < 0, bad_cell("station", lambda c: f"station must be O, A, B, C or D, got {clip(repr(c), 40)}")),
+            (~whole_pose, bad_cell("pose", lambda c: f"must be a whole number, got {clip(repr(c), 40)}")),
             (whole_pose & (pose_v != 1) & (pose_v != 2),
-             bad_cell("pose", lambda c: f"pose must be 1 or 2, got {_clip(repr(c), 40)}")),
-            (~whole_pl, bad_cell("placement", lambda c: f"must be a whole number, got {_clip(repr(c), 40)}")),
+             bad_cell("pose", lambda c: f"pose must be 1 or 2, got {clip(repr(c), 40)}")),
+            (~whole_pl, bad_cell("placement", lambda c: f"must be a whole number, got {clip(repr(c), 40)}")),
             (has_pl & whole_pl & (place_v < 1), bad_cell("placement", lambda c: "placement counts from 1")),
             (has_pl & whole_pl & (place_v > MAX_ID), bad_cell("placement", lambda c: f"placement {c} is no table "
                                                                                         "placement")),

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
-from .groupterms import (DEFAULT_DRIFT_STEP, GROUP_OPTIONS, GROUPS, JOINT_GROUPS, NO_BASELINE, OUTLIER_FACTOR,  # noqa: F401
+from .groupterms import (DEFAULT_DRIFT_STEP, GROUP_OPTIONS, GROUPS, JOINT_GROUPS, OUTLIER_FACTOR,  # noqa: F401
                          TRACKER_DATA, JointTerms, apply_drift, drift_knots, frame_doc, gravity_from_tracker,
                          hat_basis, joint_terms, knot_centres, model_label, outlier_note, parse_model,
                          point_residuals, session_data, table_for_model, without_zero_terms)

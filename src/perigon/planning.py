@@ -137,8 +137,7 @@ def nominal_joints(nominal: RobotModel, rig: Rig, plan: Plan, seed: int = 0, str
         return np.stack((q1, q2), axis=1).reshape(s, 5, 2, n), ok.reshape(s, 5).all(axis=1)
     ok &= np.abs(q2 - q1).max(axis=1) < MAX_POSE_STEP_RAD
     for q in (q1, q2):
-        ok &= np.all((q >= nominal.limits[:, 0] + LIMIT_MARGIN_RAD) & (q <= nominal.limits[:, 1] - LIMIT_MARGIN_RAD),
-                     axis=1)
+        ok &= nominal.within_limits(q, LIMIT_MARGIN_RAD)
         jac = nominal.joint_jacobian(q)
         jac[:, 3:] *= 200.0
         sv = np.linalg.svd(jac, compute_uv=False)
@@ -459,7 +458,7 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
                                                          prior=prior, objective_names=names, detail=True)
     except ValueError as exc:
         note = f"the paper's plan could not be judged on this rig: {exc}"
-    seen = seen_directions(marginal_robot_information(acc.total, info2, objective.cols))
+    seen = seen_directions(marg_final)
     return PlanResult(plan=plan, index=index, value=value, paper_value=paper_value, columns=names,
                       placements_used=len(used2), seen=seen, paper_seen=paper_seen, predicted_mm=predicted,
                       paper_predicted_mm=paper_pred, paper_note=note)

@@ -26,10 +26,6 @@ from .urdf_model import MOVABLE, UrdfModel, matrix_rpy
 INSTALL_HINT = "pip install 'perigon[urdf]' (yourdfpy)"
 
 
-def is_urdf_path(spec: str) -> bool:
-    return str(spec).lower().endswith(".urdf")
-
-
 def _load_yourdfpy(path: str):
     try:
         import yourdfpy
@@ -189,8 +185,7 @@ def read_urdf_chain(path: str | Path, base_link: str | None = None, tip_link: st
                       joint_names=tuple(names), joint_types=tuple(types), links=tuple(links), axes=np.array(axes),
                       xyz=origins[:, :3, 3].copy(), ref_rot=origins[:, :3, :3].copy(), rot=np.zeros((m, 3)),
                       offsets=np.zeros(len(names)), limits=np.array(limits, dtype=float), has_tip=has_tip,
-                      description=f"from {Path(path).name}, chain {base_link} -> {tip_link}",
-                      tip_joint_names=tuple(pending_joints))
+                      description=f"from {Path(path).name}, chain {base_link} -> {tip_link}")
     return model, folded
 
 

@@ -64,22 +64,14 @@ def matrix_rpy(m: np.ndarray) -> tuple[float, float, float]:
     return math.atan2(rest[2, 1], rest[1, 1]), pitch, yaw
 
 
-@dataclass(frozen=True)
-class FixedJoint:
-    """A fixed URDF joint folded into the chain: its name and origin (4x4, mm)."""
-
-    name: str
-    origin: np.ndarray
-
-
 @dataclass(frozen=True, eq=False)
 class UrdfModel:
     """A serial robot from a URDF chain (module docstring). Offers RobotModel's interface.
 
     xyz (m, 3) [mm] and ref_rot (m, 3, 3) the origins (m = n + 1 with a tip origin, else n),
     rot (m, 3) [rad] their rotation errors, offsets (n,) [rad or mm], axes (n, 3) unit joint axes
-    in the joint frame, joint_types (n,) "revolute" or "prismatic", limits (n, 2) [rad or mm].
-    ``folded`` holds, per origin, the fixed joints of the source folded into it (for export)."""
+    in the joint frame, joint_types (n,) "revolute" or "prismatic", limits (n, 2) [rad or mm]
+    (the fixed joints folded into each origin are `urdf_file.read_urdf_chain`'s second answer)."""
 
     name: str
     urdf: str
@@ -98,7 +90,6 @@ class UrdfModel:
     description: str = ""
     calibration: dict[str, Any] = field(default_factory=dict)
     prior: dict[str, float] = field(default_factory=dict)
-    tip_joint_names: tuple[str, ...] = ()
 
     convention = CONVENTION
 

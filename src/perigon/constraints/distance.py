@@ -68,8 +68,6 @@ DEFAULT_SENSOR_SIGMA_MM = 0.05
 #: corrections beyond these are flagged in the notes (larger than a link's manufacturing error)
 LARGE_LENGTH_MM = 2.0
 LARGE_ANGLE_DEG = 0.5
-#: robust losses: rows beyond this many (whitened) sigmas are down-weighted
-F_SCALE = 3.0
 
 
 def rounding_sigma_deg(resolution_deg: float | None) -> float:
@@ -239,7 +237,7 @@ def fit_anchor_offset(samples: DistanceSamples, model: RobotModel, *, loss: str 
     """Anchor (3,) [mm] and offset [mm] fitted with the robot held at ``model`` and the wire taken at
     the flange centre (the "before" of a calibration: what the nominal model achieves with only the
     anchor and the offset fitted)."""
-    from ..identify import Problem, solve
+    from ..identify import F_SCALE, Problem, solve
 
     con = DistanceLengths(samples, model, offset_free=OFFSET not in set(fix), tool_free=False,
                           sensor_sigma_mm=sensor_sigma_mm)
@@ -275,6 +273,8 @@ def build(session, options) -> list:
 def report(cal, before) -> None:
     """The distance method's entries: the (first) sensor's anchor, offset and attachment, residual
     statistics per sensor (the nominal robot with the nuisance fitted, and calibrated), notes."""
+    from ..identify import F_SCALE
+
     problem, solution = cal.problem, cal.solution
     sd = solution.std
     wires = []
@@ -317,8 +317,6 @@ def report(cal, before) -> None:
     if len(wires) > 1:
         extra["sensors"] = [e for _, e, _, _ in wires]
     cal.extra.update(extra)
-    cal.residual_rms, cal.residual_unit = float(np.sqrt(np.mean(np.concatenate(
-        problem.raw_residuals(solution.x)) ** 2))), "mm"
     res_deg = con.joint_resolution_deg
     sig_med = float(np.median(con.sigma()))
     notes = [
