@@ -61,3 +61,42 @@ def test_calibrate_session_takes_a_simulation_as_its_docstring_says():
     assert (cal.model.vector() == ref.model.vector()).all()
     psd = perigon.calibrate_session(sim, "pec")
     assert psd.session.measurements is sim.measurements
+
+
+def test_validate_model_gives_what_perigon_validate_json_gives_and_makes_its_checks(tmp_path):
+    """The API's validation is the command's: the same figures and reflector keys for the same files,
+    and a nominal robot of another joint count is refused, not scored."""
+    import json
+
+    import pytest
+
+    from perigon.cli import main
+    from perigon.errors import InputError
+
+    sim_dir = tmp_path / "sim"
+    perigon.simulate("er3b-c30", errors="random", seed=5, sets=4, tracker_points=20, out=sim_dir)
+    model = tmp_path / "m.toml"
+    assert main(["calibrate", str(sim_dir), "--method", "tracker", "--out", str(model)]) == 0
+    api = perigon.validate_model(model, sim_dir / "tracker.csv")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["validate", str(model), str(sim_dir / "tracker.csv"), "--json"]) == 0
+    cli = json.loads(buf.getvalue())
+    for key in ("absolute", "registered", "registered_tool", "calibrated_tool_mm"):
+        assert api[key] == cli[key], key
+    with pytest.raises(InputError, match="joints"):
+        perigon.validate_model(model, sim_dir / "tracker.csv", nominal=_seven_joint_robot(tmp_path))
+
+
+def _seven_joint_robot(tmp_path):
+    """A 7-joint DH robot file: the ER3B-C30's table with its last joint repeated."""
+    from importlib.resources import files
+
+    text = (files("perigon") / "robots" / "er3b-c30.toml").read_text()
+    last = text[text.rindex("[[joints]]"):]
+    path = tmp_path / "seven.toml"
+    path.write_text(text + "\n" + last)
+    return path

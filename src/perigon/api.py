@@ -117,13 +117,18 @@ def validate_model(model, tracker, *, nominal=None, tool_mm=None) -> dict:
     a calibrated `RobotModel` or its file; ``tracker``: `TrackerData`, `TrackerPoints` or a path;
     ``tool_mm``: the measured point's offset in the flange frame for the nominal model (default
     0, 0, 0; the calibrated model uses its own reflector estimate where it has one)."""
-    from .calibration import nominal_of
-    from .measurements import TrackerPoints
+    from .calibration import nominal_of, recorded_tool_mm
+    from .errors import InputError
+    from .measurements import TrackerPoints, check_limits
     from .modelgroups import validate_model
+    from .preflight import check_tracker_fits
 
     source = str(model) if isinstance(model, (str, Path)) else None
     model = load_robot(model) if source else model
     base = load_robot(nominal) if nominal is not None else nominal_of(model, source)
+    if base.n_joints != model.n_joints:          # the checks of `perigon validate`
+        raise InputError(f"the nominal robot {base.name!r} has {base.n_joints} joints, the calibrated model "
+                         f"{model.name!r} {model.n_joints}", path=nominal or source)
     data = None
     if isinstance(tracker, (str, Path)):
         data = load_tracker(tracker, model.n_joints)
@@ -132,12 +137,19 @@ def validate_model(model, tracker, *, nominal=None, tool_mm=None) -> dict:
         points = tracker
     else:
         data, points = tracker, tracker.points
-    tool = (0.0, 0.0, 0.0) if tool_mm is None else tuple(tool_mm)
-    recorded = (model.calibration or {}).get("tracker_tool_mm")
-    cal_tool = tuple(recorded) if tool_mm is None and isinstance(recorded, list) else tool
+    where = str(tracker) if isinstance(tracker, (str, Path)) else "the tracker points"
+    if data is not None and data.joints_source:
+        check_limits(points.q, base, data.joints_source, data.joint_rows)
+    else:
+        check_limits(points.q, base, where, points.rows)
+    check_tracker_fits(base, points, where, f"{base.name}, the nominal robot of the model")
+    tool = (0.0, 0.0, 0.0) if tool_mm is None else tuple(float(v) for v in tool_mm)
+    recorded = recorded_tool_mm(model)
+    cal_tool = recorded if tool_mm is None and recorded is not None else tool
     result, applied = validate_model(base, model, points, tool_mm=tool, calibrated_tool_mm=cal_tool, source=source,
                                      data=data)
     doc = result.summary()
+    doc["calibrated_tool_mm"] = [float(v) for v in cal_tool]
     if applied:
         doc["model_groups_applied"] = applied
     return doc

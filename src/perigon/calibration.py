@@ -417,6 +417,16 @@ def calibrated_model(nominal: RobotModel, problem: Problem, solution: Solution, 
     return nominal.with_vector(vec, name=f"{nominal.name} calibrated ({method})")
 
 
+def recorded_tool_mm(model: RobotModel) -> tuple[float, float, float] | None:
+    """The measured point's offset [mm, flange frame] a calibrated model records (the tracker
+    method's reflector estimate, [calibration] tracker_tool_mm), or None: what validating the model
+    uses for it when no tool is given."""
+    t = (model.calibration or {}).get("tracker_tool_mm")
+    if isinstance(t, list) and len(t) == 3:
+        return tuple(float(v) for v in t)
+    return None
+
+
 def nominal_of(model: RobotModel, source: str | Path | None = None) -> RobotModel:
     """The nominal robot a calibrated model was made from (embedded table, else by name).
 

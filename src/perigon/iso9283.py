@@ -381,8 +381,9 @@ def evaluate(measured: Measured, *, model: RobotModel | None = None, nominal: Ro
         from .modelgroups import corrected_joints
 
         if tool_mm is None:
-            recorded = (model.calibration or {}).get("tracker_tool_mm")
-            tool_mm = recorded if isinstance(recorded, list) and len(recorded) == 3 else (0.0, 0.0, 0.0)
+            from .calibration import recorded_tool_mm
+
+            tool_mm = recorded_tool_mm(model) or (0.0, 0.0, 0.0)
         tool = np.asarray(tool_mm, dtype=float)
         cmd = {}
         for n, idx in index.items():

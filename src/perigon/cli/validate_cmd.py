@@ -74,10 +74,10 @@ def validate(model_path, tracker_path, nominal, iso, truth_path, cube_side, cube
         check_tracker_against(points, base, tracker_path)
     check_tracker_fits(base, points, tracker_path, f"{base.name}, the nominal robot of {model_path}")
     nominal_tool = tuple(parse_floats(tool, "--tool", 3)) if tool else (0.0, 0.0, 0.0)
-    cal_tool = nominal_tool
-    recorded = (model.calibration or {}).get("tracker_tool_mm")
-    if tool is None and isinstance(recorded, list) and len(recorded) == 3:
-        cal_tool = tuple(float(v) for v in recorded)
+    from ..calibration import recorded_tool_mm
+
+    recorded = recorded_tool_mm(model)
+    cal_tool = recorded if tool is None and recorded is not None else nominal_tool
     from ..modelgroups import validate_model
 
     result, applied = validate_model(base, model, points, tool_mm=nominal_tool, calibrated_tool_mm=cal_tool,
