@@ -87,7 +87,7 @@ def where_the_time_goes(trials: int) -> list[str]:
     timed(cal_mod, "select_nuisance", "calibrate: selection")
     timed(cal_mod, "select_parameters", "calibrate: selection")
     timed(cal_mod, "finish", "calibrate: report (prediction, table)")
-    timed(validate, "validate", "validation")
+    timed(validate, "model_errors", "validation")
     spec = lambda seed: montecarlo.TrialSpec(seed=seed, methods=("pec", "radius", "tracker", "combined"),
                                              sets=10, tracker_points=50)
     montecarlo.run_trial(spec(0))

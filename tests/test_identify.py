@@ -203,6 +203,22 @@ def test_the_nuisance_step_selects_what_the_full_selection_selects(noisy, method
     assert nuisance.any() == (method in ("tracker", "combined"))
 
 
+@pytest.mark.parametrize("method", ["pec", "radius", "tracker", "combined"])
+def test_an_evaluation_that_holds_the_robot_gives_the_same_nuisance_columns(noisy, method):
+    """The nuisance-only solve evaluates without the arm's parameter Jacobian (robot_jacobian=False):
+    the same residuals, the same nuisance columns to the last bit, the robot's columns zero (away
+    from nominal, so that no column is trivially zero)."""
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints(method, ses), default_candidates(NOMINAL))
+    x = problem.x0 + 0.3 * problem.typical * np.random.default_rng(5).standard_normal(problem.n)
+    r_full, j_full = problem.evaluate(x)
+    r_held, j_held = problem.evaluate(x, robot_jacobian=False)
+    k = problem.robot.size
+    np.testing.assert_array_equal(r_held, r_full)
+    np.testing.assert_array_equal(j_held[:, k:], j_full[:, k:])
+    assert not j_held[:, :k].any() and np.abs(j_full[:, :k]).max() > 0
+
+
 def test_parse_params():
     assert parse_params("auto", NOMINAL) == ("auto", None)
     mode, names = parse_params("paper", NOMINAL)

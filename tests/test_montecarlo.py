@@ -179,3 +179,31 @@ def test_cli_writes_the_html_report_as_the_demo_does(tmp_path, capsys):
     tracker = dict(zip(head, next(line for line in summ if line.startswith("tracker,")).split(",")))
     assert f"{float(tracker['after_tool_mean_mm_median']):.4f}" in html
     assert "report.html" in capsys.readouterr().out
+
+
+def test_a_trial_scores_what_calibrate_and_validate_give(tmp_path):
+    """A trial calibrates without the report (no predicted accuracy, no words, no [calibration]
+    table) and validates the nominal model once: its figures are those of the full pipeline a
+    user runs, `calibrate` with its summary then `validate`, on a random robot as on Table 1."""
+    from perigon.calibrate import Session, calibrate
+    from perigon.experiments import PSD_ONLY
+    from perigon.model import load_robot
+    from perigon.rig import default_rig
+    from perigon.sim.run import simulate
+    from perigon.validate import stats, validate
+
+    nominal = load_robot("er3b-c30")
+    methods = ("pec", "radius", "tracker", "combined")
+    for errors, seed in (("random", 7), ("paper-table1", 3)):
+        rows = run([TrialSpec(seed=seed, methods=methods, sets=4, tracker_points=20, errors=errors)], workers=1)
+        sim = simulate(nominal, default_rig(), errors=errors, sets=4, seed=seed, tracker_points=20)
+        for row, m in zip(rows, methods):
+            session = Session.from_simulation(sim, tracker=m not in PSD_ONLY, nominal_id="er3b-c30")
+            cal = calibrate(session, m)
+            assert "predicted" in cal.extra and cal.selection is not None
+            v = validate(nominal, cal.model, sim.tracker, calibrated_tool_mm=cal.extra.get("tracker_tool_mm"))
+            for key, frame, which in (("before_mean_mm", "registered", "nominal"),
+                                      ("after_mean_mm", "registered", "calibrated"),
+                                      ("before_tool_mean_mm", "registered_tool", "nominal"),
+                                      ("after_tool_mean_mm", "registered_tool", "calibrated")):
+                assert abs(row[key] - stats(v.errors[frame][which]).mean_mm) < 1e-12, (errors, m, key)

@@ -74,21 +74,23 @@ def build_constraints(method: str, session: Session, **options) -> list:
 
 def calibrate(session: Session, method: str, *, params: str = "auto", loss: str | None = None,
               threshold: float = DEFAULT_THRESHOLD, prior: str | None = "default",
-              workspace: tuple[np.ndarray, str] | None = None, **options) -> Calibration:
+              workspace: tuple[np.ndarray, str] | None = None, summary: bool = True, **options) -> Calibration:
     """Identify the robot's parameters from a session with one method (module docstring).
 
     ``prior``: "default" (the robot file's [prior] over perigon's defaults), "none" (hard selection:
     parameters the data cannot determine are held at nominal) or "L,A" (sd of every length in mm and
     every angle in deg); see `identify.resolve_prior`. ``workspace``: (joint vectors (N, n) [rad],
     words) over which the accuracy is predicted (default: the session's tracker points, else a volume
-    in front of the robot). ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
+    in front of the robot). ``summary=False`` (Monte Carlo, which reads only the model, the solution
+    and the reflector estimate) skips the predicted accuracy, its notes and the model's [calibration]
+    table. ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
     spec = method_named(method)
     loss = loss or spec.loss
     if loss not in LOSSES:
         raise InputError(f"unknown loss {loss!r}; choose {', '.join(LOSSES)}")
     opts = method_options(spec, options)
     if spec.solve is not None:
-        return finish(spec.solve(session, opts), workspace)
+        return finish(spec.solve(session, opts), workspace, summary=summary)
     nominal = session.nominal
     constraints = spec.build(session, opts)
     mode, listed = parse_params(params, nominal)
@@ -100,9 +102,15 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     seen = select_nuisance(problem, threshold=threshold)
     before = solve(problem, seen, loss=loss, f_scale=F_SCALE)
     # 2. what the data determine, in words, at that point; the prior
-    selection = select_parameters(problem, before.x, threshold=threshold, forced=listed)
     prior_obj = resolve_prior(prior, nominal)
-    free = selection.kept.copy()
+    if prior_obj is None or summary:
+        selection = select_parameters(problem, before.x, threshold=threshold, forced=listed)
+        free = selection.kept.copy()
+    else:
+        # no words wanted, and with a prior every candidate is free: only the nuisance test
+        # (the first step of select_parameters, the same answer) decides what else is free
+        selection = None
+        free = select_nuisance(problem, before.x, threshold=threshold)
     if prior_obj is not None:
         # every candidate is estimated; the prior holds what the data do not see at nominal
         free |= is_robot & np.array([n in set(candidates) for n in problem.names])
@@ -118,7 +126,7 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
         cal.notes.append(f"{loss} loss: rows beyond {F_SCALE:g} sigma are down-weighted")
     if spec.report is not None:
         spec.report(cal, before)
-    return finish(cal, workspace)
+    return finish(cal, workspace, summary=summary)
 
 
 def _residual_rms(problem: Problem, x: np.ndarray, whitened: float) -> tuple[float, str]:

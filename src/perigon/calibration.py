@@ -387,14 +387,17 @@ LITTLE_GAIN = 0.7
 UNEXPLAINED_SIGMA = 1.5
 
 
-def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None) -> Calibration:
-    """Add the predicted accuracy (and, where the session can hardly correct the robot, a note saying
-    so) and write the [calibration] table into the model."""
+def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None, *, summary: bool = True) -> Calibration:
+    """Add the reflector estimate of a tracker method, the predicted accuracy (and, where the session
+    can hardly correct the robot, a note saying so) and write the [calibration] table into the model;
+    with ``summary=False`` the reflector estimate only."""
     from dataclasses import replace
 
     if cal.problem is not None and "tracker_tool" in cal.problem.offsets:
         o = cal.problem.offsets["tracker_tool"]
         cal.extra["tracker_tool_mm"] = [_clean(v) for v in cal.solution.x[o:o + 3]]
+    if not summary:
+        return cal
     if cal.problem is not None:
         q, where = workspace if workspace is not None else (None, None)
         pred = cal.predicted(q, where)

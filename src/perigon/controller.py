@@ -37,28 +37,24 @@ class ServoSettings:
 
 
 def nominal_targets(nominal: RobotModel, rig: Rig, plan: Plan):
-    """Flange target poses (S*5, 4, 4) for pose 1 and the pose-2 moves (S*5,) [mm], and beam directions."""
+    """Flange target poses (S*5, 4, 4) for pose 1 and the pose-2 moves (S*5,) [mm], and beam directions,
+    stations and placements of every target, in plan order (one pass over all targets)."""
     mount = laser_mount_rotation(rig.laser_tilt)
     local_o = np.array([rig.laser_offset_mm[0], rig.laser_offset_mm[1], 0.0])
-    poses, moves, dirs, stations, placements = [], [], [], [], []
-    for ps in plan.sets:
-        w = beam_directions(rig, ps)
-        e1 = rig.placements[ps.placement].e1
-        rolls = np.array([t.roll for t in ps.targets])
-        r_beam = frame_from_z(w, rolls, x_ref=e1)
-        r_flange = r_beam @ mount.T
-        for k, t in enumerate(ps.targets):
-            point = rig.station_point(ps.placement, t.station)
-            origin = point - t.standoffs[0] * w[k]
-            tf = np.eye(4)
-            tf[:3, :3] = r_flange[k]
-            tf[:3, 3] = origin - r_flange[k] @ local_o
-            poses.append(tf)
-            moves.append(t.standoffs[1] - t.standoffs[0])
-            dirs.append(w[k])
-            stations.append(STATIONS.index(t.station))
-            placements.append(ps.placement)
-    return (np.array(poses), np.array(moves), np.array(dirs), np.array(stations), np.array(placements))
+    targets = [(ps.placement, t) for ps in plan.sets for t in ps.targets]
+    placements = np.array([pl for pl, _ in targets], dtype=int)
+    stations = np.array([STATIONS.index(t.station) for _, t in targets], dtype=int)
+    dirs = np.concatenate([beam_directions(rig, ps) for ps in plan.sets]) if targets else np.zeros((0, 3))
+    e1 = np.array([rig.placements[pl].e1 for pl in placements]).reshape(-1, 3)
+    rolls = np.array([t.roll for _, t in targets])
+    r_flange = frame_from_z(dirs, rolls, x_ref=e1) @ mount.T if targets else np.zeros((0, 3, 3))
+    points = np.array([rig.station_point(pl, t.station) for pl, t in targets]).reshape(-1, 3)
+    s1 = np.array([t.standoffs[0] for _, t in targets])
+    moves = np.array([t.standoffs[1] - t.standoffs[0] for _, t in targets])
+    poses = np.tile(np.eye(4), (len(targets), 1, 1))
+    poses[:, :3, :3] = r_flange
+    poses[:, :3, 3] = points - s1[:, None] * dirs - r_flange @ local_o
+    return poses, moves, dirs, stations, placements
 
 
 def joint_hints(plan: Plan, n_joints: int) -> tuple[np.ndarray, np.ndarray]:

@@ -36,6 +36,9 @@ TYPICAL_LENGTH_MM = 0.1
 TYPICAL_ANGLE_RAD = math.radians(0.01)
 #: solves at most, re-weighing the prior by the data's scatter (see `solve`)
 NOISE_RESCALE_PASSES = 6
+#: the solver's relative tolerances (cost, step, gradient): far below any change the noise lets one
+#: see (a 1e-10 relative step of a 0.3 mm error is 3e-11 mm), and 1e-12 cost 15 % more evaluations
+SOLVER_TOL = 1e-10
 #: the parameter set of paper eq. (12)
 PAPER_PARAMS = (["a1", "a2", "a3", "a4", "a5", "a6", "alpha1", "alpha2", "alpha3", "theta1", "theta2", "theta3",
                  "d1", "d3", "d4", "d5", "d6"])
@@ -248,15 +251,17 @@ class Problem:
                 return words
         return None
 
-    def evaluate(self, x: np.ndarray, jacobian: bool = True,
-                 whiten: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-        """Whitened residuals (m,) and Jacobian (m, n) w.r.t. every element of every block.
+    def evaluate(self, x: np.ndarray, jacobian: bool = True, whiten: bool = True,
+                 robot_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """Whitened residuals (m,) and Jacobian (m, n) w.r.t. every element of every block
+        (``robot_jacobian=False``: the robot's columns left zero, for a solve that holds the robot).
 
         A constraint whose rows are correlated in small groups (a pose's two in-plane components)
         whitens them itself through its ``whiten`` method; the others are divided by ``sigma()``.
         ``whiten=False``: each constraint's raw rows, in its own unit."""
         vals = self.state_values(x)
-        state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian)
+        state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian,
+                      robot_jacobian=robot_jacobian)
         r = np.empty(self.m)
         jac = np.zeros((self.m, self.n)) if jacobian else None
         for c, rows in zip(self.constraints, self.row_slices):
@@ -579,6 +584,8 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
     prior_offset = (x_start[idx] - problem.x0[idx])[pri] / psd[pri]
     prior_gain = s[pri] / psd[pri]
     cache: dict = {}
+    # a solve that holds the robot (the nuisance fitted alone) never needs the arm's parameter Jacobian
+    robot_free = bool(free[:problem.robot.size].any())
     weight = [1.0]          # the prior rows' weight: sigma_hat where the data scatter more than declared
 
     def full(z: np.ndarray) -> np.ndarray:
@@ -607,7 +614,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         key = z.tobytes()
         if cache.get("key") != key or cache.get("j") is None:
             cache.pop("j", None)                        # the previous Jacobian is not needed any more
-            r, j_full = problem.evaluate(full(z), jacobian=True)
+            r, j_full = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free)
             j = np.empty((problem.m + pri.size, idx.size))
             np.take(j_full, idx, axis=1, out=j[:problem.m])
             del j_full
@@ -626,7 +633,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         units (robust-weighted with ``robust``), and the data residuals, at z; from the Jacobian the
         solver last asked for when it was at z, so that no second m-row matrix is made."""
         if cache.get("key") != z.tobytes() or cache.get("j") is None or (loss != "linear" and not robust):
-            r, j_full = problem.evaluate(full(z), jacobian=True)
+            r, j_full = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free)
             jz = j_full[:, idx] * s[None, :]
             del j_full
             if robust and loss != "linear":
@@ -649,7 +656,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         z = np.zeros(idx.size)
         nfev = 0
         for _ in range(NOISE_RESCALE_PASSES if pri.size else 1):
-            res = least_squares(fun, z, jac=jac, method=method, xtol=1e-12, ftol=1e-12, gtol=1e-12,
+            res = least_squares(fun, z, jac=jac, method=method, xtol=SOLVER_TOL, ftol=SOLVER_TOL, gtol=SOLVER_TOL,
                                 max_nfev=max_nfev, x_scale=1.0, **kwargs)
             z, status, message = res.x, int(res.status), str(res.message)
             nfev += int(res.nfev)

@@ -60,7 +60,7 @@ def run_trial(spec: TrialSpec) -> list[dict]:
     from .plan import load_plan
     from .rig import default_rig, load_rig
     from .sim.run import simulate
-    from .validate import stats, validate
+    from .validate import model_errors, stats
 
     nominal = _nominal(spec.robot)
     rig = spec.rig or (load_rig(spec.rig_path) if spec.rig_path else default_rig())
@@ -69,14 +69,15 @@ def run_trial(spec: TrialSpec) -> list[dict]:
                    tracker_points=spec.tracker_points, plan=plan)
     psd = Session.from_simulation(sim, tracker=False, nominal_id=spec.robot)
     full = Session.from_simulation(sim, nominal_id=spec.robot)
+    # the nominal model's errors are the same for every method: computed once
+    nom, _ = model_errors(nominal, sim.tracker)
+    before, before_t = stats(nom["registered"]), stats(nom["registered_tool"])
     rows = []
     for m in spec.methods:
-        cal = calibrate(psd if m in PSD_ONLY else full, m)
+        cal = calibrate(psd if m in PSD_ONLY else full, m, summary=False)
         # the calibrated model with its own reflector estimate where it has one (a tracker method)
-        v = validate(nominal, cal.model, sim.tracker, calibrated_tool_mm=cal.extra.get("tracker_tool_mm"))
-        before, after = stats(v.errors["registered"]["nominal"]), stats(v.errors["registered"]["calibrated"])
-        before_t, after_t = (stats(v.errors["registered_tool"]["nominal"]),
-                             stats(v.errors["registered_tool"]["calibrated"]))
+        err, _ = model_errors(cal.model, sim.tracker, cal.extra.get("tracker_tool_mm") or (0.0, 0.0, 0.0))
+        after, after_t = stats(err["registered"]), stats(err["registered_tool"])
         rows.append({"seed": spec.seed, "method": m, "before_mean_mm": before.mean_mm,
                      "after_mean_mm": after.mean_mm, "after_max_mm": after.max_mm,
                      "reduction_pct": 100.0 * (1.0 - after.mean_mm / before.mean_mm),

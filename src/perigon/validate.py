@@ -50,44 +50,47 @@ def model_points(model: RobotModel, q: np.ndarray, tool_mm=(0.0, 0.0, 0.0)) -> n
     return t[:, :3, 3] + t[:, :3, :3] @ np.asarray(tool_mm, dtype=float)
 
 
-def position_errors(model: RobotModel, points: TrackerPoints, *, registered: bool,
-                    tool_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """Distance [mm] between each measured point and the model's point (``tool_mm`` in the flange frame)."""
-    predicted = model_points(model, points.q, tool_mm)
-    measured = points.xyz
+def _distances(measured: np.ndarray, predicted: np.ndarray, registered: bool) -> np.ndarray:
     if registered:
         r, t = kabsch(measured, predicted)
         measured = measured @ r.T + t
     return np.linalg.norm(measured - predicted, axis=1)
 
 
+def position_errors(model: RobotModel, points: TrackerPoints, *, registered: bool,
+                    tool_mm=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Distance [mm] between each measured point and the model's point (``tool_mm`` in the flange frame)."""
+    return _distances(points.xyz, model_points(model, points.q, tool_mm), registered)
+
+
 def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0),
-                           iterations: int = 50) -> tuple[np.ndarray, np.ndarray]:
+                           iterations: int = 50, frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Errors [mm] after fitting the tracker-to-base transform and the point's offset in the flange
     frame together (Gauss-Newton on 9 unknowns from the Kabsch registration at ``tool_mm``), and the
-    fitted offset (3,) [mm].
+    fitted offset (3,) [mm]. ``frames``: the model's flange frames at ``points.q`` where the caller
+    has them already.
 
     Residual R m_i + b - (p_i + R_i t): small rotation w of the registration (R = exp([w]x) R0),
     translation b, tool t; linear in b and t, so a few iterations converge to 1e-12 mm."""
     from scipy.spatial.transform import Rotation
 
-    frames = model.fk(points.q)
+    frames = model.fk(points.q) if frames is None else frames
     rot_f, p = frames[:, :3, :3], frames[:, :3, 3]
     m = points.xyz
     tool = np.asarray(tool_mm, dtype=float).copy()
     r0, b = kabsch(m, p + rot_f @ tool)
     rot = r0
     n = m.shape[0]
+    jac = np.zeros((n, 3, 9))
+    jac[:, :, 3:6] = np.eye(3)
+    jac[:, :, 6:9] = -rot_f
     for _ in range(iterations):
         world = m @ rot.T
         res = (world + b - (p + rot_f @ tool)).reshape(-1)
-        jac = np.zeros((n, 3, 9))
         # d(exp([w]x) world)/dw at w = 0 is -[world]x
         jac[:, 0, 1], jac[:, 0, 2] = world[:, 2], -world[:, 1]
         jac[:, 1, 0], jac[:, 1, 2] = -world[:, 2], world[:, 0]
         jac[:, 2, 0], jac[:, 2, 1] = world[:, 1], -world[:, 0]
-        jac[:, :, 3:6] = np.eye(3)
-        jac[:, :, 6:9] = -rot_f
         step, *_ = np.linalg.lstsq(jac.reshape(-1, 9), -res, rcond=None)
         rot = Rotation.from_rotvec(step[:3]).as_matrix() @ rot
         b = b + step[3:6]
@@ -96,6 +99,18 @@ def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.
             break
     errors = np.linalg.norm(m @ rot.T + b - (p + rot_f @ tool), axis=1)
     return errors, tool
+
+
+def model_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0)) -> tuple[dict[str, np.ndarray], list[float]]:
+    """One model's errors [mm] at every tracker point in the three frames (``FRAMES``), and the
+    point offset [mm] the TCP fit finds; the model's frames are computed once for all three."""
+    frames = model.fk(points.q)
+    tool = np.asarray(tool_mm, dtype=float)
+    predicted = frames[:, :3, 3] + frames[:, :3, :3] @ tool
+    out = {"absolute": _distances(points.xyz, predicted, False),
+           "registered": _distances(points.xyz, predicted, True)}
+    out["registered_tool"], fitted = tool_registered_errors(model, points, tool, frames=frames)
+    return out, [float(v) for v in fitted]
 
 
 @dataclass(frozen=True)
@@ -129,8 +144,7 @@ def validate(nominal: RobotModel, calibrated: RobotModel, points: TrackerPoints,
     errors: dict[str, dict[str, np.ndarray]] = {f: {} for f in FRAMES}
     fitted: dict[str, list[float]] = {}
     for name, model in models.items():
-        errors["absolute"][name] = position_errors(model, points, registered=False, tool_mm=tools[name])
-        errors["registered"][name] = position_errors(model, points, registered=True, tool_mm=tools[name])
-        errors["registered_tool"][name], t = tool_registered_errors(model, points, tools[name])
-        fitted[name] = [float(v) for v in t]
+        per_frame, fitted[name] = model_errors(model, points, tools[name])
+        for frame in FRAMES:
+            errors[frame][name] = per_frame[frame]
     return Validation(points=len(points), errors=errors, tool_mm=fitted, nominal_tool_mm=tools["nominal"])

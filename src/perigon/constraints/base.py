@@ -52,12 +52,23 @@ class Block:
 class State:
     """Current values of every block during a solve (keyed by Block object, the robot's vector by
     ``ROBOT``), and a cache shared by the constraints of one evaluation (e.g. the beam spots used
-    by several constraints)."""
+    by several constraints).
+
+    ``robot_jacobian=False``: the robot's parameters are held in this evaluation (a solve over
+    nuisance blocks alone), so every constraint gives its robot Jacobian with no columns, through
+    `param_jacobian`, and the costly parameter Jacobian of the arm is never made."""
 
     robot: RobotModel
     values: dict[Any, np.ndarray]
     want_jacobian: bool = True
     cache: dict = field(default_factory=dict)
+    robot_jacobian: bool = True
+
+    def param_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """(N, 6, K) the robot's parameter Jacobian at joints q [rad]; (N, 6, 0) where the robot is held."""
+        if not self.robot_jacobian:
+            return np.zeros((q.shape[0], 6, 0))
+        return self.robot.param_jacobian(q)
 
 
 def starting_values(blocks: list[Block]) -> dict[Block, np.ndarray]:

@@ -181,7 +181,7 @@ class DistanceLengths:
         if not state.want_jacobian:
             return r, {}
         u = d / np.maximum(dist, 1e-12)[:, None]
-        jr = state.robot.param_jacobian(self.samples.q)
+        jr = state.param_jacobian(self.samples.q)
         # d(point) = J_p + omega x lever = J_p - [lever]x J_w
         moment = np.cross(lever, u)                       # u . (w x lever) = (lever x u) . w
         d_robot = np.einsum("mi,mik->mk", u, jr[:, :3]) + np.einsum("mi,mik->mk", moment, jr[:, 3:])

@@ -115,7 +115,7 @@ class SphereTouches:
         if not state.want_jacobian:
             return r, {}
         u = d / np.maximum(dist, 1e-12)[:, None]
-        jr = state.robot.param_jacobian(self.touches.q)
+        jr = state.param_jacobian(self.touches.q)
         moment = np.cross(lever, u)                       # u . (w x lever) = (lever x u) . w
         d_robot = np.einsum("mi,mik->mk", u, jr[:, :3]) + np.einsum("mi,mik->mk", moment, jr[:, 3:])
         return r, {ROBOT: d_robot, self.centre: -u, self.tool: np.einsum("mi,mij->mj", u, rot)}

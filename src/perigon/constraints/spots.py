@@ -148,7 +148,7 @@ class BeamSpots:
         if jac:
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
             lever = skew(spot - p)
-            d_robot = self._robot_jacobian(robot, proj, lever)
+            d_robot = self._robot_jacobian(state, proj, lever)
             dl = np.zeros((self.m, 3, len(lv)))
             dl[:, :, 0] = r[:, :, 0]
             dl[:, :, 1] = r[:, :, 1]
@@ -173,17 +173,19 @@ class BeamSpots:
         state.cache[key] = out
         return out
 
-    def _robot_jacobian(self, robot: RobotModel, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
+    def _robot_jacobian(self, state: State, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
         """(M, 3, K) derivative of the spots with respect to the robot parameters (or (M, k, K) onto
         ``robot_rows``), proj (J_p - [spot - p]x J_w), computed over blocks of poses so that the (N, 6, K) parameter
         Jacobian of a long session (thousands of sets) never exists whole."""
-        k = robot.vector().size
+        k = state.robot.vector().size if state.robot_jacobian else 0
         if self.robot_rows is not None:
             proj = self.robot_rows @ proj
         out = np.empty((self.m, proj.shape[1], k))
+        if k == 0:
+            return out
         for start in range(0, self.m, JACOBIAN_BLOCK):
             sl = slice(start, min(start + JACOBIAN_BLOCK, self.m))
-            jr = robot.param_jacobian(self.q[sl])                                    # (B, 6, K)
+            jr = state.param_jacobian(self.q[sl])                                    # (B, 6, K)
             np.matmul(proj[sl], jr[:, :3] - lever[sl] @ jr[:, 3:], out=out[sl])
         return out
 

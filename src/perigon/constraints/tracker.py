@@ -113,8 +113,8 @@ class TrackerPositions:
         r = (world - p).reshape(-1)
         if not state.want_jacobian:
             return r, {}
-        jr = robot.param_jacobian(self.points.q)
-        d_robot = -(jr[:, :3] - skew(lever) @ jr[:, 3:]).reshape(-1, jr.shape[2])
+        jr = state.param_jacobian(self.points.q)
+        d_robot = -(jr[:, :3] - skew(lever) @ jr[:, 3:]).reshape(3 * len(self.points), jr.shape[2])
         a, b, c = rx(v[0]), ry(v[1]), rz(v[2])
         d_rots = (rx_derivative(v[0]) @ b @ c @ self.r0, a @ ry_derivative(v[1]) @ c @ self.r0,
                   a @ b @ rz_derivative(v[2]) @ self.r0)
