@@ -12,7 +12,8 @@ a user lives with). The noise floor (the true robot) is about 0.023 mm.
 
 Rows:
 * combined on the default `perigon plan` session (10 sets), on every draw (target <= 0.040 mm);
-* pec, radius, combined on the paper's plan: mean reduction and how many draws were made worse;
+* pec, radius, combined on the paper's plan: mean reduction and how many draws were made worse,
+  with the guard (perigon.guard, the default) and without it (--guard 0);
 * the predicted after-calibration error (from the covariances alone) against the measured one;
 * tracker with a reflector at (20, -10, 60) mm in the flange frame, unknown (target <= 0.03 mm);
 * combined on the planned session with the plate radius 5 um off rig.toml and PSD1 0.05 mm off the
@@ -21,7 +22,10 @@ Rows:
 * combined on the planned session with the plate radius 5, 10, 20, 50 um off (how well R must be known);
 * the worst planned draw's robot again with 50 other noise draws: is the worst draw its robot or its noise?
 
-Run:  python benchmarks/bench_accuracy.py [--draws N] [--json]
+The guard's form was chosen looking at seeds 100-139 and its threshold looking at those and at seeds
+200-239 (``--first-seed 200``; the README quotes both): neither is a blind test of it.
+
+Run:  python benchmarks/bench_accuracy.py [--draws N] [--first-seed S] [--json]
 """
 from __future__ import annotations
 
@@ -66,7 +70,7 @@ class Outcome:
 
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
-            tracker: bool = False, noise_seed: int | None = None) -> Outcome:
+            tracker: bool = False, noise_seed: int | None = None, guard: float | None = None) -> Outcome:
     """One draw: the robot and laser mounting of ``seed``, the noise (and validation points) of
     ``noise_seed`` (default: the same seed)."""
     options = dict(laser_error(seed))
@@ -74,7 +78,8 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
     sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed if noise_seed is None else noise_seed, plan=plan,
                    world_options=options)
     session = Session.from_simulation(sim, tracker=tracker, nominal_id=ROBOT)
-    cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"))
+    kw = {} if guard is None else {"guard": guard}
+    cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"), **kw)
     # the user's nominal reflector offset is its drawing's (here the true one); the calibrated model
     # brings its own estimate, as `perigon validate` takes it from the model file
     v = validate(nominal, cal.model, sim.tracker, tool_mm=sim.world.tracker_tool_mm,
@@ -105,11 +110,11 @@ def summarise(outs: list[Outcome]) -> dict:
             "noise_floor_tool_mm": float(np.mean([o.floor_tool for o in outs]))}
 
 
-def run(draws: int = len(SEEDS), progress=None) -> dict:
+def run(draws: int = len(SEEDS), progress=None, first_seed: int | None = None) -> dict:
     say = progress or (lambda _m: None)
     nominal = load_robot(ROBOT)
     rig = default_rig()
-    seeds = SEEDS[:draws]
+    seeds = SEEDS[:draws] if first_seed is None else tuple(range(first_seed, first_seed + draws))
     t0 = time.perf_counter()
     say("planning the default session (perigon plan, 10 sets)")
     planned = plan_poses(nominal, rig, n_sets=10).plan
@@ -125,6 +130,8 @@ def run(draws: int = len(SEEDS), progress=None) -> dict:
     row("combined, planned", "combined", plan=planned)
     for m in ("pec", "radius", "combined"):
         row(f"{m}, paper plan", m)
+    for m in ("pec", "radius", "combined"):
+        row(f"{m}, paper plan, no guard (--guard 0)", m, guard=0.0)
     row("tracker, reflector (20, -10, 60) mm unknown", "tracker", world={"tracker_tool_mm": REFLECTOR_MM},
         tracker=True)
     row("combined, planned, R 5 um off, PSD1 0.05 mm off axis", "combined", plan=planned,
@@ -135,7 +142,7 @@ def run(draws: int = len(SEEDS), progress=None) -> dict:
     out["rows"]["combined, planned, paper Table 1 (seed 0)"] = {**summarise(t1), "method": "combined"}
     for um in RADIUS_ERRORS_UM:
         row(f"combined, planned, R {um:g} um off", "combined", plan=planned, world={"radius_error_mm": um / 1000})
-    out["noise_study"] = noise_study(nominal, rig, planned, out["rows"]["combined, planned"])
+    out["noise_study"] = noise_study(nominal, rig, planned, out["rows"]["combined, planned"], seeds)
     say("noise study: done")
     return out
 
@@ -147,11 +154,11 @@ NOISE_DRAWS = 50
 NOISE_SEED0 = 10_000
 
 
-def noise_study(nominal, rig, planned, planned_row: dict) -> dict:
+def noise_study(nominal, rig, planned, planned_row: dict, seeds=SEEDS) -> dict:
     """Is the worst planned draw its robot or its noise? The same true robot and laser mounting
     again, with `NOISE_DRAWS` other draws of the noise (and of the validation points)."""
     worst = int(np.argmax(planned_row["after_tool_mm"]))
-    seed = SEEDS[worst]
+    seed = seeds[worst]
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "robot.toml"
         random_robot(nominal, seed).save(path)
@@ -194,7 +201,8 @@ def main(argv: list[str]) -> int:
     draws = len(SEEDS)
     if "--draws" in argv:
         draws = int(argv[argv.index("--draws") + 1])
-    res = run(draws, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    first = int(argv[argv.index("--first-seed") + 1]) if "--first-seed" in argv else None
+    res = run(draws, progress=lambda m: print(m, file=sys.stderr, flush=True), first_seed=first)
     print(json.dumps(res, indent=2) if "--json" in argv else render(res))
     return 0
 

@@ -29,11 +29,12 @@ import math
 
 import numpy as np
 
-from .calibration import Calibration, calibrated_model, finish, nominal_of  # noqa: F401  (the public names)
+from .calibration import Calibration, apply_guard, calibrated_model, finish, nominal_of  # noqa: F401  (the public names)
 from .constraints.base import ROBOT, Method
 from .errors import InputError
+from .guard import DEFAULT_SIGMA as GUARD_SIGMA
 from .identify import (DEFAULT_THRESHOLD, F_SCALE, LOSSES, Problem, default_candidates, parse_params, prior_vector,
-                       resolve_prior, select_nuisance, select_parameters, solve)
+                       refit, resolve_prior, select_nuisance, select_parameters, solve)
 from .registry import REGISTRY, method_named
 from .session import Session, load_session  # noqa: F401  (the public names)
 
@@ -74,7 +75,8 @@ def build_constraints(method: str, session: Session, **options) -> list:
 
 def calibrate(session: Session, method: str, *, params: str = "auto", loss: str | None = None,
               threshold: float = DEFAULT_THRESHOLD, prior: str | None = "default",
-              workspace: tuple[np.ndarray, str] | None = None, summary: bool = True, **options) -> Calibration:
+              workspace: tuple[np.ndarray, str] | None = None, summary: bool = True,
+              guard: float = GUARD_SIGMA, **options) -> Calibration:
     """Identify the robot's parameters from a session with one method (module docstring).
 
     ``prior``: "default" (the robot file's [prior] over perigon's defaults), "none" (hard selection:
@@ -83,7 +85,9 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     words) over which the accuracy is predicted (default: the session's tracker points, else a volume
     in front of the robot). ``summary=False`` (Monte Carlo, which reads only the model, the solution
     and the reflector estimate) skips the predicted accuracy, its notes and the model's [calibration]
-    table. ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
+    table. ``guard``: with a prior, apply only the components of the estimate beyond this many
+    posterior standard deviations (`perigon.guard`; 0 applies the whole posterior mean).
+    ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
     spec = method_named(method)
     loss = loss or spec.loss
     if loss not in LOSSES:
@@ -117,11 +121,23 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     # 3. the solve
     solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj))
     model = calibrated_model(nominal, problem, solution, method)
-    rms, unit = _residual_rms(problem, solution.x, solution.residual_rms_whitened)
     cal = Calibration(method=method, session=session, model=model, problem=problem, selection=selection,
-                      solution=solution, params_mode=params, candidates=candidates, residual_rms=rms,
-                      residual_unit=unit, prior=prior_obj, loss=loss)
-    # 4. the report
+                      solution=solution, params_mode=params, candidates=candidates, residual_rms=math.nan,
+                      residual_unit="", prior=prior_obj, loss=loss)
+    # 4. apply only what the data confirm (with a prior; --prior none keeps its hard selection), and
+    #    fit the nuisance again to the robot as applied (a tracker's reflector offset, a laser's
+    #    mounting: estimated with the whole robot estimate, they would not match the guarded one)
+    whitened = solution.residual_rms_whitened
+    if prior_obj is not None:
+        apply_guard(cal, guard, workspace)
+        nuisance = free & ~is_robot
+        if cal.withheld is not None and nuisance.any():
+            solution.x[:] = refit(problem, solution.x, nuisance, loss=loss, f_scale=F_SCALE)
+        if cal.withheld is not None:
+            r, _ = problem.evaluate(solution.x, jacobian=False)
+            whitened = float(np.sqrt(np.mean(r ** 2)))
+    cal.residual_rms, cal.residual_unit = _residual_rms(problem, solution.x, whitened)
+    # 5. the report
     if loss != "linear":
         cal.notes.append(f"{loss} loss: rows beyond {F_SCALE:g} sigma are down-weighted")
     if spec.report is not None:

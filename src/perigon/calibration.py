@@ -45,6 +45,8 @@ class Calibration:
     prior: Prior | None = None
     #: the loss on the whitened residuals ("linear", or a robust one)
     loss: str = "linear"
+    #: the part of the estimate the guard did not apply (5n,) [mm, rad, vector order] (perigon.guard)
+    withheld: np.ndarray | None = None
 
     # -------------------------------------------------------------- reporting
     def robot_rows(self) -> list[dict]:
@@ -172,6 +174,26 @@ class Calibration:
         free = set(self.free_names())
         return [n for n, _ in self.dropped() if n in robot_names and n not in free]
 
+    def estimated_robot(self) -> np.ndarray:
+        """Indices (vector order) of the robot parameters this calibration estimated (free in its solve)."""
+        if self.problem is None:
+            return np.zeros(0, dtype=int)
+        o = self.problem.offsets[ROBOT]
+        return np.array([k - o for k in np.flatnonzero(self.solution.free) if self.problem.block_of[k] == ROBOT],
+                        dtype=int)
+
+    def workspace(self, q: np.ndarray | None = None, where: str | None = None) -> tuple[np.ndarray, str]:
+        """The configurations (N, n) [rad] the accuracy is predicted over, and their words: ``q``, else
+        the session's tracker points, else `predict.default_workspace`."""
+        from .predict import default_workspace
+
+        if q is None and self.session.tracker is not None:
+            q, where = self.session.tracker.q, where or "the session's tracker points"
+        if q is None:
+            q, where = default_workspace(self.session.nominal), where or ("200 configurations spread over the "
+                                                                         "robot's working volume in front of its base")
+        return q, where or "the given configurations"
+
     def robot_covariances(self) -> tuple[np.ndarray, np.ndarray]:
         """(prior, posterior) covariance (5n, 5n) of the robot parameter error, vector order, mm and rad.
 
@@ -189,9 +211,8 @@ class Calibration:
         o = self.problem.offsets[ROBOT]
         free = np.flatnonzero(self.solution.free)
         pos = {k: i for i, k in enumerate(free)}
-        est = [k - o for k in free if self.problem.block_of[k] == ROBOT]
+        est = self.estimated_robot()
         rows = [pos[k + o] for k in est]
-        est = np.array(est, dtype=int)
         post[np.ix_(est, np.arange(len(names)))] = 0.0
         post[np.ix_(np.arange(len(names)), est)] = 0.0
         post[np.ix_(est, est)] = self.solution.covariance[np.ix_(rows, rows)]
@@ -203,23 +224,21 @@ class Calibration:
         session, else `predict.default_workspace`): the `calibrate --json` "predicted".
 
         Each figure is what a laser-tracker validation at those configurations would report as RMS:
-        the model's error (prior covariance before, posterior after) with the robot's repeatability
+        the model's error (prior covariance before; posterior after, plus the part of the estimate the
+        guard withheld, `perigon.guard`) with the robot's repeatability
         and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
         alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
         frame and TCP fitted; after_absolute_mm: neither."""
-        from .predict import default_workspace, from_mean_squares, mean_squares, noise_floor_mm
+        from .predict import from_mean_squares, mean_squares, noise_floor_mm
 
         nominal = self.session.nominal
-        if q is None and self.session.tracker is not None:
-            q, where = self.session.tracker.q, where or "the session's tracker points"
-        if q is None:
-            q, where = default_workspace(nominal), where or ("200 configurations spread over the robot's working "
-                                                            "volume in front of its base")
+        q, where = self.workspace(q, where)
         prior, post = self.robot_covariances()
         floor = noise_floor_mm(nominal, q, self.session.noise)
         unexplained = self.unexplained_mm(q)
         out = {}
-        before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q)
+        # the part of the estimate the guard withheld is an error the model keeps, known in size
+        before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q, self.withheld)
         for label, extra in (("", math.hypot(floor, unexplained)), ("model_only", 0.0)):
             before, after = from_mean_squares(before_sq, extra), from_mean_squares(after_sq, extra)
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
@@ -413,6 +432,71 @@ def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None, *,
                              "(`perigon plan`) before trusting this model")
     cal.model = replace(cal.model, calibration=cal.calibration_table())
     return cal
+
+
+#: the guard acts where the predicted model error after base and TCP fit stays above this part of the
+#: error before (a session that can hardly correct the robot: the paper's plan gives 0.6-0.8, a planned
+#: session or a tracker 0.02-0.05)
+GUARD_FROM = 0.3
+
+
+def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str] | None = None) -> None:
+    """Apply only the part of the estimate the data confirm (`perigon.guard`: of every combination of
+    the parameters the data determine, as much as keeps its expected gain ``sigma`` standard
+    deviations of its risk, weighed by the registered error over the prediction workspace) to the
+    calibration's solution and model. What is withheld stays at nominal, is kept in ``cal.withheld`` (the predicted
+    accuracy includes it) and is reported under ``extra["guard"]`` and in a note. A session whose
+    predicted model error after base and TCP fit is below ``GUARD_FROM`` of the error before is left
+    as estimated: it determines every combination the error weighs."""
+    from .guard import confident_correction
+
+    if cal.problem is None or cal.prior is None:
+        return
+    from .predict import _projected_jacobians
+
+    nominal = cal.session.nominal
+    q, where = cal.workspace(*(workspace if workspace is not None else (None, None)))
+    prior, post = cal.robot_covariances()
+    base = nominal.vector()
+    # a session that determines the robot well (its predicted model error after base and TCP fit a
+    # small part of the error before) has nothing the guard should hold back
+    j = _projected_jacobians(nominal, q)["registered_tool"]
+    before, after = float(np.sum((j @ prior) * j)), float(np.sum((j @ post) * j))
+    ratio = math.sqrt(max(after, 0.0) / before) if before > 0 else 0.0
+    cal.extra["guard"] = {"sigma": float(sigma), "predicted_ratio": _clean(ratio), "guarded": False,
+                          "workspace": where}
+    if sigma <= 0 or ratio < GUARD_FROM:
+        return
+    # the parameters the data determine (in part at least): one the prior alone determines stays
+    det = cal.determination()
+    names = nominal.param_names()
+    weighed = np.array([k for k in cal.estimated_robot() if det.get(names[k]) != "prior"], dtype=int)
+    g = confident_correction(nominal, cal.model.vector() - base, post, weighed, q, sigma)
+    o = cal.problem.offsets[ROBOT]
+    cal.solution.x[o:o + base.size] = base + g.applied
+    cal.model = calibrated_model(nominal, cal.problem, cal.solution, cal.method)
+    cal.withheld = g.withheld if g.partly + g.none else None
+    withheld = {}
+    for name, v in zip(nominal.param_names(), g.withheld):
+        length = nominal.is_length(name)
+        if abs(v) > (1e-6 if length else math.radians(1e-7)):
+            withheld[name] = _clean(v if length else math.degrees(v))
+    cal.extra["guard"].update({"guarded": True, "combinations": g.whole + g.partly + g.none,
+                               "applied_whole": g.whole, "applied_in_part": g.partly, "withheld": g.none,
+                               "withheld_change": withheld, "withheld_change_units": "mm for lengths, deg for angles"})
+    if not withheld:
+        return
+    # the largest withheld changes, each measured against its parameter's prior sd
+    sd = dict(zip(nominal.param_names(), cal.prior.sd(nominal)))
+    scale = {n: sd[n] if nominal.is_length(n) else math.degrees(sd[n]) for n in withheld}
+    top = sorted(withheld, key=lambda n: -abs(withheld[n]) / scale[n])[:3]
+    words = ", ".join(f"{n} {withheld[n]:+.3g} {'mm' if nominal.is_length(n) else 'deg'}" for n in top)
+    cal.notes.append(f"the guard applied {g.whole} of the {g.whole + g.partly + g.none} combinations of the parameters "
+                     f"the data determine whole, {g.partly} in part and withheld {g.none}: along those the data are too loose "
+                     f"for a correction's expected gain to reach {sigma:g} standard deviations of its risk (there a "
+                     "correction is nearly as likely to make the robot worse as better). What is withheld stays at "
+                     f"nominal; the largest withheld changes: {words}. The predicted figures include it; --guard 0 "
+                     "applies the whole estimate")
 
 
 def calibrated_model(nominal: RobotModel, problem: Problem, solution: Solution, method: str) -> RobotModel:

@@ -116,14 +116,20 @@ class Prediction:
                 "registered_tool_mm": self.registered_tool_mm}
 
 
-def mean_squares(model: RobotModel, covariance: np.ndarray, q: np.ndarray) -> tuple[float, float, float]:
+def mean_squares(model: RobotModel, covariance: np.ndarray, q: np.ndarray,
+                 bias: np.ndarray | None = None) -> tuple[float, float, float]:
     """Mean squared position error [mm^2] at the configurations q (N, n) [rad] of a model whose
-    parameter error has ``covariance`` (5n, 5n), per frame (absolute, registered, registered_tool):
-    trace(Pi J C J^T Pi) / N, summed as sum((J C) * J) (one matrix product, no 3-operand einsum)."""
+    parameter error has ``covariance`` (5n, 5n) and mean ``bias`` (5n,) (a known error, such as the
+    part of an estimate the guard withheld; default none), per frame (absolute, registered,
+    registered_tool): (trace(Pi J C J^T Pi) + |Pi J bias|^2) / N, the trace summed as sum((J C) * J)
+    (one matrix product, no 3-operand einsum)."""
     jacs = _projected_jacobians(model, q)
     n = q.shape[0]
-    return tuple(max(float(np.sum((j @ covariance) * j)) / n, 0.0)
-                 for j in (jacs["absolute"], jacs["registered"], jacs["registered_tool"]))
+    out = []
+    for j in (jacs["absolute"], jacs["registered"], jacs["registered_tool"]):
+        known = 0.0 if bias is None else float(np.sum((j @ bias) ** 2))
+        out.append(max(float(np.sum((j @ covariance) * j)) + known, 0.0) / n)
+    return tuple(out)
 
 
 def from_mean_squares(mean_sq: tuple[float, float, float], floor_mm: float = 0.0) -> Prediction:

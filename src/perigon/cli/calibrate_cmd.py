@@ -5,6 +5,7 @@ import click
 
 from ._links import urdf_link_options
 
+from ..guard import DEFAULT_SIGMA as GUARD_SIGMA
 from ..registry import REGISTRY, all_options
 
 
@@ -72,9 +73,16 @@ def _method_values(raw: dict) -> dict:
               help="Prior on every kinematic parameter's deviation from nominal: default (the robot file's [prior], "
                    "else 0.2 mm for lengths and 0.03 deg for angles, one sigma), LENGTH_MM,ANGLE_DEG, or none "
                    "(hard selection: what the data cannot determine is held at nominal).")
+@click.option("--guard", "guard", type=click.FloatRange(min=0.0), default=GUARD_SIGMA, show_default=True,
+              metavar="SIGMA",
+              help="Apply of every combination of the estimated parameters only as much as keeps its expected gain "
+                   "at least SIGMA standard deviations of its risk (weighed by the registered error over the "
+                   "workspace; what the data barely determine stays at nominal, see perigon.guard); 0 applies the "
+                   "whole estimate. Needs a prior (with --prior none nothing is estimated loosely).")
 @click.option("--workspace", "workspace", default=None, type=click.Path(dir_okay=False),
               help="Tracker-format CSV whose joint columns span the workspace over which the accuracy is "
-                   "predicted (default: the tracker file of the calibration, else a volume in front of the robot).")
+                   "predicted and the guard weighs its corrections (default: the tracker file of the calibration, "
+                   "else a volume in front of the robot).")
 @click.option("--report", "report_dir", default=None, type=click.Path(file_okay=False),
               help="Also write the HTML report of the calibration into this folder (see perigon report).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
@@ -82,8 +90,8 @@ def _method_values(raw: dict) -> dict:
                                             "(never one of the inputs).")
 @_with_method_options
 @urdf_link_options
-def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, workspace, report_dir, as_json, force,
-              **method_raw) -> None:
+def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, guard, workspace, report_dir, as_json,
+              force, **method_raw) -> None:
     from pathlib import Path
 
     from ..calibrate import calibrate as run, method_options
@@ -114,12 +122,13 @@ def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, wor
         work = (read_tracker(workspace, session.nominal.n_joints).q, f"the configurations of {workspace}")
     cal = run(session, method, params=params, loss=loss,
               threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work,
-              **options)
+              guard=guard, **options)
     if method == "tracker" and cal.extra.get("model_groups"):
         from ..modelgroups import add_baseline
 
         add_baseline(cal, options, params=params, loss=loss,
-                     threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work)
+                     threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work,
+                     guard=guard)
     verdict = record_for_report(cal, inputs)
     cal.model.save(out)
     doc = cal.report()
