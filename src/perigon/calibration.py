@@ -460,8 +460,8 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     base = nominal.vector()
     # a session that determines the robot well (its predicted model error after base and TCP fit a
     # small part of the error before) has nothing the guard should hold back
-    j = _projected_jacobians(nominal, q)["registered_tool"]
-    before, after = float(np.sum((j @ prior) * j)), float(np.sum((j @ post) * j))
+    gram = _projected_jacobians(nominal, q)["registered_tool_gram"]
+    before, after = float(np.sum(gram * prior)), float(np.sum(gram * post))
     ratio = math.sqrt(max(after, 0.0) / before) if before > 0 else 0.0
     cal.extra["guard"] = {"sigma": float(sigma), "predicted_ratio": _clean(ratio), "guarded": False,
                           "workspace": where}

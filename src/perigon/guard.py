@@ -70,8 +70,8 @@ def confident_correction(nominal: RobotModel, delta: np.ndarray, posterior: np.n
     w, v = np.linalg.eigh(posterior[np.ix_(weighed, weighed)])
     keep = w > max(float(w.max()), 0.0) * 1e-12
     root = v[:, keep] * np.sqrt(w[keep])                       # posterior = root root^T
-    g = np.asarray(_projected_jacobians(nominal, q)["registered"])[:, weighed] @ root
-    _, u = np.linalg.eigh(g.T @ g)
+    gram = _projected_jacobians(nominal, q)["registered_gram"][np.ix_(weighed, weighed)]
+    _, u = np.linalg.eigh(root.T @ gram @ root)
     dirs = root @ u                                            # (p, r): one posterior sd each
     d_est = delta[weighed]
     eta = u.T @ ((v[:, keep].T @ d_est) / np.sqrt(w[keep]))

@@ -97,6 +97,9 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
     for name, basis in (("registered", base), ("registered_tool", tool)):
         qb, _ = np.linalg.qr(basis)
         out[name] = jac - qb @ (qb.T @ jac)
+    # each frame's Gram matrix J^T J (K, K): a mean square for any covariance C is sum(J^T J * C) / N
+    for name in ("absolute", "registered", "registered_tool"):
+        out[f"{name}_gram"] = out[name].T @ out[name]
     for v in out.values():
         v.setflags(write=False)
     lru.put(_PROJECTED, key, (model, table, out), PROJECTED_CACHE_SIZE)
@@ -121,14 +124,15 @@ def mean_squares(model: RobotModel, covariance: np.ndarray, q: np.ndarray,
     """Mean squared position error [mm^2] at the configurations q (N, n) [rad] of a model whose
     parameter error has ``covariance`` (5n, 5n) and mean ``bias`` (5n,) (a known error, such as the
     part of an estimate the guard withheld; default none), per frame (absolute, registered,
-    registered_tool): (trace(Pi J C J^T Pi) + |Pi J bias|^2) / N, the trace summed as sum((J C) * J)
-    (one matrix product, no 3-operand einsum)."""
+    registered_tool): (trace(Pi J C J^T Pi) + |Pi J bias|^2) / N, from each frame's Gram matrix
+    G = (Pi J)^T (Pi J) as sum(G * C) + bias^T G bias."""
     jacs = _projected_jacobians(model, q)
     n = q.shape[0]
     out = []
-    for j in (jacs["absolute"], jacs["registered"], jacs["registered_tool"]):
-        known = 0.0 if bias is None else float(np.sum((j @ bias) ** 2))
-        out.append(max(float(np.sum((j @ covariance) * j)) + known, 0.0) / n)
+    for frame in ("absolute", "registered", "registered_tool"):
+        gram = jacs[f"{frame}_gram"]
+        known = 0.0 if bias is None else float(bias @ gram @ bias)
+        out.append(max(float(np.sum(gram * covariance)) + known, 0.0) / n)
     return tuple(out)
 
 
