@@ -7,7 +7,7 @@ import pytest
 from perigon.calibrate import Session, calibrate
 from perigon.guard import confident_correction, guarded_components
 from perigon.model import load_robot
-from perigon.predict import _projected_jacobians, default_workspace
+from perigon.predict import default_workspace
 from perigon.rig import default_rig
 from perigon.sim.run import simulate
 from perigon.validate import validate
@@ -34,22 +34,19 @@ def test_each_component_keeps_its_gain_sigma_risks_above_zero():
     assert np.array_equal(guarded_components(eta, 0.0), eta)
 
 
-def _posterior_case(seed: int):
-    """A random posterior over 8 parameters, a random workspace metric and an estimate."""
+def _random_case(seed: int):
+    """Workspace configurations, a random posterior over the robot's parameter vector (mm, rad) and
+    an estimate drawn from it."""
+    q = default_workspace(NOMINAL)[:40]
+    k = NOMINAL.vector().size
     rng = np.random.default_rng(seed)
-    a = rng.standard_normal((8, 8))
-    post = a @ a.T / 8 + 0.05 * np.eye(8)
-    delta = rng.multivariate_normal(np.zeros(8), post)
-    return post, delta
+    a = rng.standard_normal((k, k))
+    post = a @ a.T * 1e-4 + 1e-6 * np.eye(k)
+    return q, k, post, rng.multivariate_normal(np.zeros(k), post)
 
 
 def test_sigma_zero_applies_everything_and_nothing_outside_the_weighed_parameters_moves():
-    q = default_workspace(NOMINAL)[:40]
-    k = NOMINAL.vector().size
-    rng = np.random.default_rng(3)
-    a = rng.standard_normal((k, k))
-    post = a @ a.T * 1e-4 + 1e-6 * np.eye(k)
-    delta = rng.multivariate_normal(np.zeros(k), post)
+    q, k, post, delta = _random_case(3)
     weighed = np.array([0, 2, 5, 7, 9, 12, 14])
     full = confident_correction(NOMINAL, delta, post, weighed, q, 0.0)
     assert np.array_equal(full.applied, delta) and not full.withheld.any()
@@ -63,12 +60,7 @@ def test_sigma_zero_applies_everything_and_nothing_outside_the_weighed_parameter
 def test_the_components_are_the_estimate_in_posterior_sd_along_registered_error_axes():
     """The guard's own account: with sigma huge nothing is applied; with the posterior scaled down
     (the data determine everything tightly) everything is."""
-    q = default_workspace(NOMINAL)[:40]
-    k = NOMINAL.vector().size
-    rng = np.random.default_rng(4)
-    a = rng.standard_normal((k, k))
-    post = a @ a.T * 1e-4 + 1e-6 * np.eye(k)
-    delta = rng.multivariate_normal(np.zeros(k), post)
+    q, k, post, delta = _random_case(4)
     weighed = np.arange(k)
     g = confident_correction(NOMINAL, delta, post, weighed, q, 1e6)
     assert np.allclose(g.applied, 0.0, atol=1e-12) and g.none == k
