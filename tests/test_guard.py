@@ -54,18 +54,24 @@ def test_sigma_zero_applies_everything_and_nothing_outside_the_weighed_parameter
     others = np.setdiff1d(np.arange(k), weighed)
     assert np.array_equal(g.applied[others], delta[others])
     np.testing.assert_allclose(g.applied + g.withheld, delta, atol=1e-15)
-    assert g.whole + g.partly + g.none == weighed.size and g.partly + g.none > 0
+    # base-frame parameters (theta1, d1) change no registered error: applied as estimated, not counted
+    assert 0 < g.whole + g.partly + g.none < weighed.size and g.partly + g.none > 0
 
 
 def test_the_components_are_the_estimate_in_posterior_sd_along_registered_error_axes():
-    """The guard's own account: with sigma huge nothing is applied; with the posterior scaled down
-    (the data determine everything tightly) everything is."""
+    """The guard's own account: with sigma huge nothing the registered error weighs is applied (only
+    what it cannot see at all, as estimated); with the posterior scaled down (the data determine
+    everything tightly) everything is."""
+    from perigon.predict import _projected_jacobians
+
     q, k, post, delta = _random_case(4)
+    gram = _projected_jacobians(NOMINAL, q)["registered_gram"]
     weighed = np.arange(k)
     g = confident_correction(NOMINAL, delta, post, weighed, q, 1e6)
-    assert np.allclose(g.applied, 0.0, atol=1e-12) and g.none == k
+    assert g.applied @ gram @ g.applied < 1e-20 * (delta @ gram @ delta) and g.whole == g.partly == 0
+    assert 0 < g.none < k
     tight = confident_correction(NOMINAL, delta, post * 1e-6, weighed, q, 1.0)
-    assert tight.whole == k and np.allclose(tight.applied, delta, atol=1e-15)
+    assert tight.whole == g.none and np.allclose(tight.applied, delta, atol=1e-15)
 
 
 @pytest.fixture(scope="module")
@@ -94,9 +100,12 @@ def test_on_a_weak_session_the_guard_holds_back_reports_it_and_predicts_with_it(
     # the guarded model is the unguarded one minus what the report says was withheld
     withheld = cal.withheld
     np.testing.assert_allclose(cal.model.vector() + withheld, full.model.vector(), atol=1e-9)
-    # and it is a model: it validates like any other
+    # and it is a model: it validates like any other; on this draw both improve the robot, the guard
+    # less (it gave up a gain it could not be sure of)
     v = validate(NOMINAL, cal.model, sim.tracker).summary()
-    assert v["registered_tool"]["calibrated"]["mean_mm"] < 2 * v["registered_tool"]["nominal"]["mean_mm"]
+    w = validate(NOMINAL, full.model, sim.tracker).summary()
+    for frame in ("registered", "registered_tool"):
+        assert w[frame]["calibrated"]["mean_mm"] < v[frame]["calibrated"]["mean_mm"] < v[frame]["nominal"]["mean_mm"]
 
 
 def test_a_session_that_determines_the_robot_is_left_as_estimated(tmp_path):
@@ -134,3 +143,37 @@ def test_the_cli_flag_and_the_json_key(tmp_path, capsys):
     assert load_robot(tmp_path / "a.toml").calibration["guard"]["sigma"] == 1.0
     assert main(["calibrate", str(folder), "--method", "pec", "--guard", "-1", "--out", str(tmp_path / "c.toml")]) == 2
     assert "--guard" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf"])
+def test_a_guard_that_is_no_number_is_refused(weak, bad, tmp_path, capsys):
+    from perigon.cli import main
+    from perigon.errors import InputError
+
+    _, session = weak
+    with pytest.raises(InputError, match="--guard"):
+        calibrate(session, "pec", guard=float(bad))
+    folder = tmp_path / "s"
+    assert main(["simulate", "--out", str(folder), "--seed", "2", "--sets", "3"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "m.toml"
+    assert main(["calibrate", str(folder), "--method", "pec", "--guard", bad, "--out", str(out)]) == 2
+    assert "--guard" in capsys.readouterr().err and not out.exists()
+
+
+def test_the_result_does_not_depend_on_the_basis_of_combinations_the_error_does_not_weigh():
+    """d2 - d3 (parallel joints 2 and 3) changes no position: whatever basis LAPACK gives that null
+    space, the guard applies it as estimated, so rotating the problem's parameter order gives the
+    same correction."""
+    sim = simulate(NOMINAL, RIG, errors="random", sets=10, seed=17, tracker_points=20)
+    cal = calibrate(Session.from_simulation(sim, tracker=False, nominal_id="er3b-c30"), "pec", guard=0.0)
+    _, post = cal.robot_covariances()
+    delta = cal.model.vector() - NOMINAL.vector()
+    det = cal.determination()
+    names = NOMINAL.param_names()
+    weighed = np.array([k for k in cal.estimated_robot() if det.get(names[k]) != "prior"])
+    q = default_workspace(NOMINAL)
+    a = confident_correction(NOMINAL, delta, post, weighed, q, 1.0)
+    b = confident_correction(NOMINAL, delta, post, weighed[::-1].copy(), q, 1.0)
+    np.testing.assert_allclose(a.applied, b.applied, atol=1e-9)
+    assert (a.whole, a.partly, a.none) == (b.whole, b.partly, b.none)

@@ -248,3 +248,27 @@ def test_paper_parameter_set_lets_pec_run_away_along_the_scale(noisy):
     cal = calibrate(ses, "pec", params="paper", prior="none")
     reasons = dict(cal.dropped())
     assert "NOT identifiable" in reasons["theta1"] and "NOT identifiable" in reasons["d1"]
+
+
+@pytest.mark.parametrize("loss", ["linear", "cauchy"])
+def test_refit_reaches_the_nuisance_optimum_a_solve_finds(noisy, loss):
+    """identify.refit (the nuisance fitted again to a robot the guard changed) ends where a full
+    nuisance-only solve from the same start ends, also with a robust loss (reweighted steps)."""
+    from perigon.identify import F_SCALE, refit, robust_residuals, solve
+
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints("combined", ses), default_candidates(NOMINAL))
+    is_robot = np.array([b == ROBOT for b in problem.block_of])
+    nuisance = select_nuisance(problem) & ~is_robot
+    start = solve(problem, nuisance, loss=loss, f_scale=F_SCALE).x
+    start[:problem.robot.size] += 0.02 * problem.typical[:problem.robot.size] * np.sin(np.arange(problem.robot.size))
+    ours = refit(problem, start, nuisance, loss=loss, f_scale=F_SCALE)
+    theirs = solve(problem, nuisance, x0=start, loss=loss, f_scale=F_SCALE).x
+
+    def cost(x):
+        return float(np.sum(robust_residuals(problem.evaluate(x, jacobian=False)[0], loss, F_SCALE)[0] ** 2))
+
+    assert np.array_equal(ours[is_robot], start[is_robot])
+    assert cost(ours) <= cost(theirs) * (1 + 1e-7)
+    with pytest.raises(ValueError, match="nuisance unknowns only"):
+        refit(problem, start, is_robot, loss=loss)

@@ -85,10 +85,15 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     words) over which the accuracy is predicted (default: the session's tracker points, else a volume
     in front of the robot). ``summary=False`` (Monte Carlo, which reads only the model, the solution
     and the reflector estimate) skips the predicted accuracy, its notes and the model's [calibration]
-    table. ``guard``: with a prior, apply only the components of the estimate beyond this many
-    posterior standard deviations (`perigon.guard`; 0 applies the whole posterior mean).
+    table. ``guard``: with a prior, on a session that can hardly correct the robot (predicted model
+    error after base and TCP fit above `calibration.GUARD_FROM` of before), apply of each combination
+    of the parameters the data determine only as much as keeps its expected gain ``guard`` standard
+    deviations of its risk (`perigon.guard`: whole at 2 guard sd and more, in part between 1 and 2,
+    nothing below; 0 applies the whole posterior mean).
     ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
     spec = method_named(method)
+    if not (isinstance(guard, (int, float)) and math.isfinite(guard) and guard >= 0):
+        raise InputError(f"--guard: give a finite number of standard deviations >= 0 (0: no guard), got {guard!r}")
     loss = loss or spec.loss
     if loss not in LOSSES:
         raise InputError(f"unknown loss {loss!r}; choose {', '.join(LOSSES)}")

@@ -3,8 +3,8 @@
 The posterior mean is the best estimate *on average*, yet on a session that sees little it makes
 many robots worse: its components along combinations the data barely determine are about as likely
 to move the model away from the truth as towards it. Over the parameters the data determine (at
-least in part; one the prior alone determines is never moved), write the error in the coordinates
-where the posterior error is white (unit standard deviation along every direction) and where the
+least in part; one the prior alone determines keeps its estimate: the guard never changes it),
+write the error in the coordinates where the posterior error is white (unit standard deviation along every direction) and where the
 registered position error over the workspace (base frame fitted, as `validate` measures it) is
 diagonal: x - x_hat = sum_i t_i zeta_i with zeta_i ~ N(0, 1), and x_hat = sum_i t_i eta_i, eta_i
 the estimate along t_i in posterior standard deviations. Applying gamma_i of component i changes the
@@ -38,11 +38,11 @@ DEFAULT_SIGMA = 1.0
 @dataclass(frozen=True)
 class Guarded:
     """The correction applied and the part withheld (5n,) [mm, rad, vector order], and how many
-    combinations of the weighed parameters were applied whole, in part, or not at all."""
+    combinations of the weighed parameters the registered error weighs were applied whole, in part,
+    or not at all."""
 
     applied: np.ndarray
     withheld: np.ndarray
-    sigma: float
     whole: int
     partly: int
     none: int
@@ -66,20 +66,23 @@ def confident_correction(nominal: RobotModel, delta: np.ndarray, posterior: np.n
     delta = np.asarray(delta, dtype=float)
     weighed = np.asarray(weighed, dtype=int)
     if sigma <= 0 or weighed.size == 0:
-        return Guarded(delta.copy(), np.zeros_like(delta), float(max(sigma, 0.0)), int(weighed.size), 0, 0)
+        return Guarded(delta.copy(), np.zeros_like(delta), int(weighed.size), 0, 0)
     w, v = np.linalg.eigh(posterior[np.ix_(weighed, weighed)])
     keep = w > max(float(w.max()), 0.0) * 1e-12
     root = v[:, keep] * np.sqrt(w[keep])                       # posterior = root root^T
     gram = _projected_jacobians(nominal, q)["registered_gram"][np.ix_(weighed, weighed)]
-    _, u = np.linalg.eigh(root.T @ gram @ root)
+    weight, u = np.linalg.eigh(root.T @ gram @ root)
     dirs = root @ u                                            # (p, r): one posterior sd each
     d_est = delta[weighed]
     eta = u.T @ ((v[:, keep].T @ d_est) / np.sqrt(w[keep]))
-    gamma = guarded_components(eta, sigma)
+    # combinations the registered error does not weigh at all (d2 - d3 beside parallel axes) carry no
+    # gain and no risk, and their axes are any basis of that null space: applied as estimated, and
+    # not counted, so that the result does not depend on the basis LAPACK picks
+    weighs = weight > max(float(weight.max()), 0.0) * 1e-12
+    gamma = np.where(weighs, guarded_components(eta, sigma), eta)
     applied = delta.copy()
     # what lies outside the posterior's span has no uncertainty left: applied as estimated
     applied[weighed] = dirs @ gamma + (d_est - dirs @ eta)
-    whole = np.abs(gamma) >= np.abs(eta) * (1.0 - 1e-12)
-    none = (gamma == 0.0) & ~whole
-    return Guarded(applied, delta - applied, float(sigma), int(whole.sum()), int((~whole & ~none).sum()),
-                   int(none.sum()))
+    whole = weighs & (np.abs(gamma) >= np.abs(eta) * (1.0 - 1e-12))
+    none = weighs & (gamma == 0.0) & ~whole
+    return Guarded(applied, delta - applied, int(whole.sum()), int((weighs & ~whole & ~none).sum()), int(none.sum()))

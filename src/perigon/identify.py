@@ -39,8 +39,9 @@ NOISE_RESCALE_PASSES = 6
 #: the solver's relative tolerances (cost, step, gradient): far below any change the noise lets one
 #: see (a 1e-10 relative step of a 0.3 mm error is 3e-11 mm), and 1e-12 cost 15 % more evaluations
 SOLVER_TOL = 1e-10
-#: Gauss-Newton steps at most of `refit`
+#: Gauss-Newton steps at most of `refit` (linear loss; with a robust loss, reweighted steps)
 REFIT_STEPS = 3
+REFIT_STEPS_ROBUST = 30
 #: the parameter set of paper eq. (12)
 PAPER_PARAMS = (["a1", "a2", "a3", "a4", "a5", "a6", "alpha1", "alpha2", "alpha3", "theta1", "theta2", "theta3",
                  "d1", "d3", "d4", "d5", "d6"])
@@ -702,16 +703,20 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
                     prior_sd=full_prior)
 
 
-def refit(problem: Problem, x: np.ndarray, columns: np.ndarray, *, loss: str = "linear", f_scale: float = 1.0,
-          steps: int = REFIT_STEPS) -> np.ndarray:
-    """x with the ``columns`` (bool (n,), nuisance unknowns) fitted again to the data, everything
-    else held: Gauss-Newton steps (robust-weighted rows for a robust loss), evaluated without the
-    arm's parameter Jacobian. For a nuisance fitted once already and moved only by a small change of
-    the robot (the guard's), a step or two converge: the problem is nearly linear in them."""
+def refit(problem: Problem, x: np.ndarray, columns: np.ndarray, *, loss: str = "linear",
+          f_scale: float = 1.0) -> np.ndarray:
+    """x with the ``columns`` (bool (n,), nuisance unknowns only) fitted again to the data, everything
+    else held: Gauss-Newton steps, evaluated without the arm's parameter Jacobian. For a nuisance
+    fitted once already and moved only by a small change of the robot (the guard's), the problem is
+    nearly linear in them and a step or two converge; a robust loss reweighs the rows at every step
+    (iteratively reweighted least squares), which takes more."""
     x = x.copy()
     idx = np.flatnonzero(columns)
     if idx.size == 0:
         return x
+    if np.any(idx < problem.robot.size):
+        raise ValueError("refit fits nuisance unknowns only; the robot's columns are held")
+    steps = REFIT_STEPS if loss == "linear" else REFIT_STEPS_ROBUST
     for _ in range(steps):
         r, jac = problem.evaluate(x, robot_jacobian=False)
         rr, weight = robust_residuals(r, loss, f_scale)

@@ -75,10 +75,11 @@ def _method_values(raw: dict) -> dict:
                    "(hard selection: what the data cannot determine is held at nominal).")
 @click.option("--guard", "guard", type=click.FloatRange(min=0.0), default=GUARD_SIGMA, show_default=True,
               metavar="SIGMA",
-              help="Apply of every combination of the estimated parameters only as much as keeps its expected gain "
-                   "at least SIGMA standard deviations of its risk (weighed by the registered error over the "
-                   "workspace; what the data barely determine stays at nominal, see perigon.guard); 0 applies the "
-                   "whole estimate. Needs a prior (with --prior none nothing is estimated loosely).")
+              help="On a session that can hardly correct the robot (predicted model error after base and TCP fit "
+                   "above 0.3 of before), apply of every combination of the parameters the data determine only as "
+                   "much as keeps its expected gain at least SIGMA standard deviations of its risk (weighed by the "
+                   "registered error over the workspace; see perigon.guard); 0 applies the whole estimate. Needs a "
+                   "prior (with --prior none nothing is estimated loosely).")
 @click.option("--workspace", "workspace", default=None, type=click.Path(dir_okay=False),
               help="Tracker-format CSV whose joint columns span the workspace over which the accuracy is "
                    "predicted and the guard weighs its corrections (default: the tracker file of the calibration, "

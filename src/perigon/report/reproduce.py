@@ -31,7 +31,7 @@ WHY_DIFFERENT = [
     "instead of leaking into the parameters it sees, at the price of shrinking the corrections it is unsure of.",
     "On a session that can hardly correct the robot, as this one, perigon's guard applies of each combination of "
     "parameters only what the data confirm (its expected gain at least one standard deviation of its risk): on "
-    "random robots it keeps most calibrations on this plan from making the robot worse, and here it gives up part "
+    "random robots it makes fewer calibrations on this plan worse than nominal, and by less, and here it gives up part "
     "of the gain a whole estimate would have had on this particular robot (`calibrate --guard 0` applies it all; "
     "the calibration's notes list what was withheld).",
 ]
