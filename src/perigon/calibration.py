@@ -493,8 +493,9 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     words = ", ".join(f"{n} {withheld[n]:+.3g} {'mm' if nominal.is_length(n) else 'deg'}" for n in top)
     cal.notes.append(f"the guard applied {g.whole} of the {g.whole + g.partly + g.none} combinations of the parameters "
                      f"the data determine whole, {g.partly} in part and withheld {g.none}: along those the data are too loose "
-                     f"for a correction's expected gain to reach {sigma:g} standard deviations of its risk (there a "
-                     "correction is nearly as likely to make the robot worse as better). What is withheld stays at "
+                     f"for a correction's expected gain to reach {sigma:g} standard deviation{'' if sigma == 1 else 's'} of its "
+                     "risk (there a correction is nearly as likely to make the robot worse as better). What is "
+                     "withheld stays at "
                      f"nominal; the largest withheld changes: {words}. The predicted figures include it; --guard 0 "
                      "applies the whole estimate")
 
