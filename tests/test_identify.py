@@ -272,3 +272,41 @@ def test_refit_reaches_the_nuisance_optimum_a_solve_finds(noisy, loss):
     assert cost(ours) <= cost(theirs) * (1 + 1e-7)
     with pytest.raises(ValueError, match="nuisance unknowns only"):
         refit(problem, start, is_robot, loss=loss)
+
+
+def test_the_last_evaluation_is_kept_and_handed_out_as_copies(noisy, monkeypatch):
+    """Problem.evaluate keeps its last answer (the selection and the solver ask for the same point):
+    the same numbers, copies that a caller may scale in place, a robot-held request served with the
+    robot's columns zero, a new point computed afresh; a problem beyond MEMO_ELEMENTS keeps none."""
+    from perigon import identify
+
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints("combined", ses), default_candidates(NOMINAL))
+    calls = []
+    real = problem._evaluate
+    monkeypatch.setattr(problem, "_evaluate", lambda *a: calls.append(a[1:]) or real(*a))
+    x = problem.x0 + 0.1 * problem.typical
+    r1, j1 = problem.evaluate(x)
+    j1 *= 7.0                                               # a caller scaling its copy in place
+    r2, j2 = problem.evaluate(x)
+    r3, _ = problem.evaluate(x, jacobian=False)
+    _, j4 = problem.evaluate(x, robot_jacobian=False)
+    assert len(calls) == 1
+    fresh_r, fresh_j = real(x, True, True, True)
+    np.testing.assert_array_equal(r2, fresh_r)
+    np.testing.assert_array_equal(j2, fresh_j)
+    np.testing.assert_array_equal(r3, fresh_r)
+    k = problem.robot.size
+    assert not j4[:, :k].any() and np.array_equal(j4[:, k:], fresh_j[:, k:])
+    problem.evaluate(x + 1e-9 * problem.typical)
+    assert len(calls) == 2
+    # a robot-held answer does not serve a request for the robot's columns
+    y = x + 2e-9 * problem.typical
+    problem.evaluate(y, robot_jacobian=False)
+    problem.evaluate(y)
+    assert len(calls) == 4
+    monkeypatch.setattr(identify, "MEMO_ELEMENTS", 0)
+    z = x + 3e-9 * problem.typical
+    problem.evaluate(z)
+    problem.evaluate(z)
+    assert len(calls) == 6

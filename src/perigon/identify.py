@@ -39,6 +39,8 @@ NOISE_RESCALE_PASSES = 6
 #: the solver's relative tolerances (cost, step, gradient): far below any change the noise lets one
 #: see (a 1e-10 relative step of a 0.3 mm error is 3e-11 mm), and 1e-12 cost 15 % more evaluations
 SOLVER_TOL = 1e-10
+#: problems whose Jacobian has at most this many elements keep their last evaluation (`Problem.evaluate`)
+MEMO_ELEMENTS = 2_000_000
 #: Gauss-Newton steps at most of `refit` (linear loss; with a robust loss, reweighted steps)
 REFIT_STEPS = 3
 REFIT_STEPS_ROBUST = 30
@@ -221,6 +223,7 @@ class Problem:
             self.row_slices.append(slice(r0, r0 + m))
             r0 += m
         self.m = r0
+        self._last: tuple | None = None
 
     def name_of(self, block) -> str:
         """The display name of a Block (``ROBOT`` for the robot)."""
@@ -261,7 +264,27 @@ class Problem:
 
         A constraint whose rows are correlated in small groups (a pose's two in-plane components)
         whitens them itself through its ``whiten`` method; the others are divided by ``sigma()``.
-        ``whiten=False``: each constraint's raw rows, in its own unit."""
+        ``whiten=False``: each constraint's raw rows, in its own unit.
+
+        The last evaluation of a small problem is kept (copies are handed out): a calibration asks
+        for the same point twice in a row (the selection at the solver's start, then the solver)."""
+        key = (np.asarray(x, dtype=float).tobytes(), whiten)
+        last = self._last
+        if last is not None and last[0] == key and (not jacobian or (last[2] is not None and
+                                                                     (last[3] or not robot_jacobian))):
+            jac = None
+            if jacobian:
+                jac = last[2].copy()
+                if not robot_jacobian:
+                    jac[:, :self.robot.size] = 0.0
+            return last[1].copy(), jac
+        r, jac = self._evaluate(x, jacobian, whiten, robot_jacobian)
+        if self.m * self.n <= MEMO_ELEMENTS:
+            self._last = (key, r.copy(), None if jac is None else jac.copy(), robot_jacobian)
+        return r, jac
+
+    def _evaluate(self, x: np.ndarray, jacobian: bool, whiten: bool,
+                  robot_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
         vals = self.state_values(x)
         state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian,
                       robot_jacobian=robot_jacobian)
