@@ -436,7 +436,7 @@ def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None, *,
 
 #: the guard acts where the predicted model error after base and TCP fit stays above this part of the
 #: error before (a session that can hardly correct the robot: the paper's plan gives 0.6-0.8, a planned
-#: session or a tracker 0.02-0.05)
+#: session 0.03-0.04, a tracker 0.01-0.02)
 GUARD_FROM = 0.3
 
 
