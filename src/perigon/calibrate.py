@@ -34,7 +34,7 @@ from .constraints.base import ROBOT, Method
 from .errors import InputError
 from .guard import DEFAULT_SIGMA as GUARD_SIGMA
 from .identify import (DEFAULT_THRESHOLD, F_SCALE, LOSSES, Problem, default_candidates, parse_params, prior_vector,
-                       refit, resolve_prior, select_nuisance, select_parameters, solve)
+                       resolve_prior, select_nuisance, select_parameters, solve)
 from .registry import REGISTRY, method_named
 from .session import Session, load_session  # noqa: F401  (the public names)
 
@@ -129,15 +129,10 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     cal = Calibration(method=method, session=session, model=model, problem=problem, selection=selection,
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=math.nan,
                       residual_unit="", prior=prior_obj, loss=loss)
-    # 4. apply only what the data confirm (with a prior; --prior none keeps its hard selection), and
-    #    fit the nuisance again to the robot as applied (a tracker's reflector offset, a laser's
-    #    mounting: estimated with the whole robot estimate, they would not match the guarded one)
+    # 4. apply only what the data confirm (with a prior; --prior none keeps its hard selection)
     whitened = solution.residual_rms_whitened
     if prior_obj is not None:
         apply_guard(cal, guard, workspace)
-        nuisance = free & ~is_robot
-        if cal.withheld is not None and nuisance.any():
-            solution.x[:] = refit(problem, solution.x, nuisance, loss=loss, f_scale=F_SCALE)
         if cal.withheld is not None:
             r, _ = problem.evaluate(solution.x, jacobian=False)
             whitened = float(np.sqrt(np.mean(r ** 2)))

@@ -20,7 +20,8 @@ import numpy as np
 from . import __version__
 from .constraints.base import ROBOT
 from .errors import InputError
-from .identify import Prior, Problem, Selection, Solution, default_candidates, determined_by, directions_determined
+from .identify import (F_SCALE, Prior, Problem, Selection, Solution, default_candidates, determined_by,
+                       directions_determined, refit)
 from .model import RobotModel, builtin_names, load_robot
 from .session import Session
 
@@ -445,7 +446,8 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     the parameters the data determine, as much as keeps its expected gain ``sigma`` standard
     deviations of its risk, weighed by the registered error over the prediction workspace) to the
     calibration's solution and model. What is withheld stays at nominal, is kept in ``cal.withheld`` (the predicted
-    accuracy includes it) and is reported under ``extra["guard"]`` and in a note. A session whose
+    accuracy includes it) and is reported under ``extra["guard"]`` and in a note; the nuisance is
+    fitted again to the robot as applied (`identify.refit`). A session whose
     predicted model error after base and TCP fit is below ``GUARD_FROM`` of the error before is left
     as estimated: it determines every combination the error weighs."""
     from .guard import confident_correction
@@ -474,8 +476,14 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     g = confident_correction(nominal, cal.model.vector() - base, post, weighed, q, sigma)
     o = cal.problem.offsets[ROBOT]
     cal.solution.x[o:o + base.size] = base + g.applied
-    cal.model = calibrated_model(nominal, cal.problem, cal.solution, cal.method)
     cal.withheld = g.withheld if g.partly + g.none else None
+    # the nuisance fitted again to the robot as applied (a tracker's reflector offset, a laser's
+    # mounting: estimated with the whole robot estimate, they would not match the guarded one)
+    is_robot = np.array([b == ROBOT for b in cal.problem.block_of])
+    nuisance = cal.solution.free & ~is_robot
+    if cal.withheld is not None and nuisance.any():
+        cal.solution.x[:] = refit(cal.problem, cal.solution.x, nuisance, loss=cal.loss, f_scale=F_SCALE)
+    cal.model = calibrated_model(nominal, cal.problem, cal.solution, cal.method)
     withheld = {}
     for name, v in zip(nominal.param_names(), g.withheld):
         length = nominal.is_length(name)

@@ -37,15 +37,20 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
     session without tracker points predicts over it)."""
     from .sim.tracker import sample_configurations
 
-    key = (id(nominal), n_points, seed)
     table = (nominal.convention, _table(nominal), np.asarray(nominal.limits, dtype=float).tobytes())
-    hit = _WORKSPACES.get(key)
-    if hit is not None and hit[0] is nominal and hit[1] == table:
-        lru.touch(_WORKSPACES, key)
-        return hit[2].copy()
-    q = sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))
-    lru.put(_WORKSPACES, key, (nominal, table, q.copy()), PROJECTED_CACHE_SIZE)
-    return q
+    return _kept(_WORKSPACES, nominal, (id(nominal), n_points, seed), table,
+                 lambda: sample_configurations(nominal, n_points, np.random.default_rng([seed, 9]))).copy()
+
+
+def _kept(cache: dict, model: RobotModel, key: tuple, table, compute):
+    """The answer ``compute()`` kept in ``cache`` under ``key`` for this very model object with this
+    ``table`` (its parameters' bytes: a model changed in place is not answered from the memo); the
+    entry holds the model, so that its id cannot be reused while the entry lives."""
+    hit = cache.get(key)
+    if hit is not None and hit[0] is model and hit[1] == table:
+        lru.touch(cache, key)
+        return hit[2]
+    return lru.put(cache, key, (model, table, compute()), PROJECTED_CACHE_SIZE)[2]
 
 
 _WORKSPACES: dict[tuple, tuple] = {}
@@ -70,16 +75,15 @@ _PROJECTED: dict[tuple, tuple] = {}
 
 
 def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarray]:
-    """(3N, K) position Jacobian with what each validation frame absorbs projected out (read-only
-    arrays). Cached for the same model object (held by the entry, with its table's bytes
-    compared) at the same configurations."""
+    """(3N, K) position Jacobian with what each validation frame absorbs projected out, and each
+    frame's Gram matrix (``FRAME_gram``, (K, K)); read-only arrays. Cached for the same model object
+    (held by the entry, with its table's bytes compared) at the same configurations."""
     q = np.asarray(q, dtype=float)
-    key = (id(model), q.shape, q.tobytes())
-    table = _table(model)
-    hit = _PROJECTED.get(key)
-    if hit is not None and hit[0] is model and hit[1] == table:
-        lru.touch(_PROJECTED, key)
-        return hit[2]
+    return _kept(_PROJECTED, model, (id(model), q.shape, q.tobytes()), _table(model), lambda: _projected(model, q))
+
+
+def _projected(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarray]:
+    """What `_projected_jacobians` keeps, computed."""
     frames = model.fk(q)
     p, rot = frames[:, :3, 3], frames[:, :3, :3]
     jac = model.param_jacobian(q)[:, :3, :]
@@ -102,7 +106,6 @@ def _projected_jacobians(model: RobotModel, q: np.ndarray) -> dict[str, np.ndarr
         out[f"{name}_gram"] = out[name].T @ out[name]
     for v in out.values():
         v.setflags(write=False)
-    lru.put(_PROJECTED, key, (model, table, out), PROJECTED_CACHE_SIZE)
     return out
 
 
@@ -163,13 +166,9 @@ def _joint_gain2(model: RobotModel, q: np.ndarray) -> float:
     """Mean over q of |d flange position / d joints|^2 [mm^2/rad^2] (Frobenius), kept for the same
     model object at the same configurations (every calibration of a session asks it)."""
     q = np.asarray(q, dtype=float)
-    key = (id(model), q.shape, q.tobytes())
-    table = _table(model)
-    hit = _GAINS.get(key)
-    if hit is not None and hit[0] is model and hit[1] == table:
-        lru.touch(_GAINS, key)
-        return hit[2]
-    jq = model.joint_jacobian(q)[:, :3, :]
-    gain2 = float(np.mean(np.einsum("nik,nik->n", jq, jq)))
-    lru.put(_GAINS, key, (model, table, gain2), PROJECTED_CACHE_SIZE)
-    return gain2
+
+    def gain2() -> float:
+        jq = model.joint_jacobian(q)[:, :3, :]
+        return float(np.mean(np.einsum("nik,nik->n", jq, jq)))
+
+    return _kept(_GAINS, model, (id(model), q.shape, q.tobytes()), _table(model), gain2)

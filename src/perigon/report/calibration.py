@@ -77,7 +77,7 @@ def held_out(model: RobotModel, nominal: RobotModel, data, *, tool_mm=None, sour
     """Errors of both models at the points of ``data`` (`perigon.trackerdata.TrackerData`), in the
     three frames; the calibrated model's joint groups and its session's drift are applied."""
     from ..modelgroups import corrected_joints, drift_corrected_xyz, stored_groups, tracker_frame_from_table
-    from ..validate import model_points, position_errors, tool_registered_errors
+    from ..validate import FRAMES, model_errors, model_points, tool_registered_errors
 
     pts = data.points
     notes = []
@@ -101,7 +101,9 @@ def held_out(model: RobotModel, nominal: RobotModel, data, *, tool_mm=None, sour
         else:
             notes.append(f"the calibration session's drift is not applied to these points: {why}")
     cal_pts = TrackerPoints(q=q_cal, xyz=xyz)
-    errors: dict = {}
+    nom_err, _ = model_errors(nominal, pts, nom_tool)
+    cal_err, _ = model_errors(model, cal_pts, cal_tool)
+    errors: dict = {f: {"nominal": nom_err[f], "calibrated": cal_err[f]} for f in FRAMES}
     frame = tracker_frame_from_table(model)
     p_cal = model_points(model, q_cal, cal_tool)
     if frame is not None:
@@ -111,15 +113,8 @@ def held_out(model: RobotModel, nominal: RobotModel, data, *, tool_mm=None, sour
         how = ("in the tracker frame and with the reflector the calibration estimated (the nominal model has no such "
                "frame of its own: none is shown)")
     else:
-        errors["absolute"] = {"nominal": position_errors(nominal, pts, registered=False, tool_mm=nom_tool),
-                              "calibrated": position_errors(model, cal_pts, registered=False, tool_mm=cal_tool)}
         how = ("taking the tracker frame as the robot base frame (the calibration estimated no tracker frame): "
                "meaningful only if the tracker was registered to the base")
-    errors["registered"] = {"nominal": position_errors(nominal, pts, registered=True, tool_mm=nom_tool),
-                            "calibrated": position_errors(model, cal_pts, registered=True, tool_mm=cal_tool)}
-    e_nom, _ = tool_registered_errors(nominal, pts, nom_tool)
-    e_cal, _ = tool_registered_errors(model, cal_pts, cal_tool)
-    errors["registered_tool"] = {"nominal": e_nom, "calibrated": e_cal}
     baseline = None
     base_doc = stored_groups(model).get("baseline")
     if isinstance(base_doc, dict) and "joints" in base_doc:
