@@ -14,7 +14,8 @@ Rows:
 * combined on the default `perigon plan` session (10 sets), on every draw (target <= 0.040 mm);
 * pec, radius, combined on the paper's plan: mean reduction and how many draws were made worse,
   with the guard (perigon.guard, the default) and without it (--guard 0);
-* the predicted after-calibration error (from the covariances alone) against the measured one;
+* the predicted after-calibration error (from the covariances alone) against the measured one: the
+  expected RMS within +-30 %, and the predicted 90 % interval holding it;
 * tracker with a reflector at (20, -10, 60) mm in the flange frame, unknown (target <= 0.03 mm);
 * combined on the planned session with the plate radius 5 um off rig.toml and PSD1 0.05 mm off the
   table axis, and with the table placed 0.5 mm / 0.05 deg (sigma) away from where the plan says;
@@ -67,6 +68,7 @@ class Outcome:
     after_tool_rms: float
     predicted_tool_rms: float
     floor_tool: float
+    predicted_tool_interval: tuple[float, float]   # 90 % interval of the RMS after base and TCP fit [mm]
 
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
@@ -88,7 +90,8 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
     return Outcome(v["registered"]["nominal"]["mean_mm"], v["registered"]["calibrated"]["mean_mm"],
                    v["registered_tool"]["nominal"]["mean_mm"], v["registered_tool"]["calibrated"]["mean_mm"],
                    v["registered_tool"]["calibrated"]["rms_mm"], cal.extra["predicted"]["after_tool_mm"],
-                   floor["registered_tool"]["calibrated"]["mean_mm"])
+                   floor["registered_tool"]["calibrated"]["mean_mm"],
+                   tuple(cal.extra["predicted"]["after_tool_interval_mm"]))
 
 
 def summarise(outs: list[Outcome]) -> dict:
@@ -107,6 +110,8 @@ def summarise(outs: list[Outcome]) -> dict:
             "worst_reg_pct": float(red_reg.min()), "worst_tool_pct": float(red_tool.min()),
             "predicted_over_measured": [float(v) for v in ratio],
             "predicted_within_30pct": int(np.sum(np.abs(ratio - 1) <= 0.30)),
+            "interval_holds": int(sum(o.predicted_tool_interval[0] <= o.after_tool_rms <= o.predicted_tool_interval[1]
+                                      for o in outs)),
             "noise_floor_tool_mm": float(np.mean([o.floor_tool for o in outs]))}
 
 
@@ -175,7 +180,7 @@ def render(res: dict) -> str:
              "unknown; 10 sets, 50 held-out tracker points; mean errors in mm; 'tool' = after base and TCP fit "
              f"(the figure to read), 'reg' = after base fit; planning took {res['plan_s']:.1f} s",
              f"{'row':<56} {'tool after, each draw (mm)':<28} {'mean':>6} {'max':>6} {'red. reg':>9} {'red. tool':>9} "
-             f"{'worse reg/tool':>14} {'worst':>7} {'pred. +-30%':>11}"]
+             f"{'worse reg/tool':>14} {'worst':>7} {'pred. +-30%':>11} {'90% int.':>8}"]
     for name, r in res["rows"].items():
         each = " ".join(f"{v:.3f}" for v in r["after_tool_mm"])
         if len(each) > 27:
@@ -183,11 +188,12 @@ def render(res: dict) -> str:
         lines.append(f"{name:<56} {each:<28} {r['after_tool_mean_mm']:6.3f} {r['after_tool_max_mm']:6.3f} {r['reduction_reg_pct_mean']:8.1f}% "
                      f"{r['reduction_tool_pct_mean']:8.1f}% {r['worse_reg']:>6}/{r['worse_tool']:<7} "
                      f"{min(r['worst_reg_pct'], r['worst_tool_pct']):6.1f}% "
-                     f"{r['predicted_within_30pct']:>5}/{r['draws']}")
+                     f"{r['predicted_within_30pct']:>5}/{r['draws']:<5} {r['interval_holds']:>3}/{r['draws']}")
     floor = np.mean([r["noise_floor_tool_mm"] for r in res["rows"].values()])
     lines.append(f"noise floor (the true robot, after base and TCP fit): {floor:.3f} mm; 'worst' = the smallest "
                  "reduction over the draws (negative: made worse); 'pred.' = draws where the predicted RMS error "
-                 "after base and TCP fit (from the covariances alone) is within 30 % of the measured RMS")
+                 "after base and TCP fit (from the covariances alone) is within 30 % of the measured RMS; '90% int.' = "
+                 "draws where the predicted 90 % interval of that RMS holds the measured one")
     ns = res.get("noise_study")
     if ns:
         lines.append(f"the worst planned draw (seed {ns['seed']}, {ns['after_tool_mm']:.3f} mm) again with {ns['draws']} "

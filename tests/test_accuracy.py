@@ -75,6 +75,29 @@ def test_predicted_accuracy_matches_the_measured_on_a_planned_session(sessions):
         assert predicted == pytest.approx(measured, rel=0.3), (seed, predicted, measured)
 
 
+def test_the_predicted_interval_holds_one_robots_error_on_the_paper_plan():
+    """On the paper plan one robot's error after calibration rests on 1-4 directions the data barely
+    see, so a single predicted number is within +-30 % of the measured on only about half the robots;
+    the predicted 90 % interval must hold the measured RMS (base and TCP fitted) as often as a 90 %
+    interval should: at least the 5th percentile of Binomial(draws, 0.9) over 12 seeded random robots
+    x pec, radius, combined (36 draws: >= 30)."""
+    from scipy.stats import binom
+
+    held, draws, directions = 0, 0, []
+    for seed in range(31, 43):
+        sim = simulate(NOMINAL, RIG, errors="random", seed=seed, world_options=laser(seed))
+        for method in ("pec", "radius", "combined"):
+            cal, v = outcome(sim, method)
+            pred = cal.extra["predicted"]
+            low, high = pred["after_tool_interval_mm"]
+            assert low < pred["after_tool_mm"] < high
+            held += low <= v["registered_tool"]["calibrated"]["rms_mm"] <= high
+            draws += 1
+            directions.append(pred["after_tool_directions"])
+    assert held >= binom.ppf(0.05, draws, 0.9), (held, draws)
+    assert max(directions) < 6, directions          # why one number cannot do: few directions
+
+
 def test_tracker_with_an_unknown_reflector_offset(tmp_path, capsys):
     """A tracker measures a reflector 20, -10, 60 mm from the flange: estimated, and the TCP-aware
     validation is tracker class (bench_accuracy: 0.021-0.026 mm over 40 random robots)."""

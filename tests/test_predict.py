@@ -74,3 +74,33 @@ def test_the_caches_take_a_urdf_born_model():
     assert predict.mean_squares(model, cov, q) == first and min(first) > 0
     moved = model.with_vector(model.vector() + 0.1)
     assert predict._projected_jacobians(moved, q) is not predict._projected_jacobians(model, q)
+
+
+def test_the_spread_is_the_distribution_of_one_robots_rms_error():
+    """`predict.spread`: the 5th and 95th percentiles of sqrt(e^T G e / N + f) for e ~ N(bias, C) and
+    f ~ floor^2 chi^2(3N - k) / 3N (what N points show of the floor after fitting k unknowns),
+    checked against 200 000 draws of e itself in parameter space (another seed, no eigenbasis), for a
+    full covariance with a bias; a nearly one-direction covariance gives directions ~1, an isotropic
+    one many."""
+    rng = np.random.default_rng(11)
+    q = predict.default_workspace(NOMINAL, 40, seed=4)
+    a = rng.normal(size=(30, 30)) * 1e-2
+    cov = a @ a.T
+    bias = rng.normal(size=30) * 5e-3
+    got = predict.spread(NOMINAL, cov, q, bias, floor_mm=0.02)
+    jacs = predict._projected_jacobians(NOMINAL, q)
+    e = bias + rng.standard_normal((200_000, 30)) @ np.linalg.cholesky(cov + 1e-18 * np.eye(30)).T
+    for frame in ("registered", "registered_tool"):
+        ms = np.einsum("ki,ij,kj->k", e, jacs[f"{frame}_gram"], e) / 40
+        dof = 120 - (6 if frame == "registered" else 9)                # 40 points, 3 axes, less the fit
+        floor_sq = 0.02 ** 2 * rng.chisquare(dof, ms.size) / 120
+        lo, hi = np.quantile(np.sqrt(ms + floor_sq), (0.05, 0.95))
+        assert got[frame].low_mm == pytest.approx(lo, rel=0.02)
+        assert got[frame].high_mm == pytest.approx(hi, rel=0.02)
+        mean_sq = dict(zip(("absolute", "registered", "registered_tool"), predict.mean_squares(NOMINAL, cov, q, bias)))
+        assert got[frame].low_mm < np.sqrt(mean_sq[frame] + 0.02 ** 2) < got[frame].high_mm
+    one = np.outer(a[:, 0], a[:, 0]) + 1e-12 * np.eye(30)
+    assert predict.spread(NOMINAL, one, q)["registered_tool"].directions == pytest.approx(1.0, abs=0.01)
+    assert predict.spread(NOMINAL, np.eye(30) * 1e-4, q)["registered_tool"].directions > 3
+    again = predict.spread(NOMINAL, cov, q, bias, floor_mm=0.02)
+    assert again == got                                   # seeded: the same covariance, the same interval

@@ -229,8 +229,12 @@ class Calibration:
         guard withheld, `perigon.guard`) with the robot's repeatability
         and the tracker's noise of the rig's [noise] table added in quadrature; the model's part
         alone is under "model_only". after_mm: registered (base frame fitted); after_tool_mm: base
-        frame and TCP fitted; after_absolute_mm: neither."""
-        from .predict import from_mean_squares, mean_squares, noise_floor_mm
+        frame and TCP fitted; after_absolute_mm: neither. Those are expectations over the robots the
+        data leave possible; after_interval_mm and after_tool_interval_mm ([low, high]) hold one
+        robot's RMS with interval_probability (0.9), and after_tool_directions says on how many
+        independent directions the error rests (1-3: one robot's figure can be half or twice the
+        expected one; `predict.spread`)."""
+        from .predict import INTERVAL_PROBABILITY, from_mean_squares, mean_squares, noise_floor_mm, spread
 
         nominal = self.session.nominal
         q, where = self.workspace(q, where)
@@ -242,14 +246,19 @@ class Calibration:
         before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q, self.withheld)
         for label, extra in (("", math.hypot(floor, unexplained)), ("model_only", 0.0)):
             before, after = from_mean_squares(before_sq, extra), from_mean_squares(after_sq, extra)
+            within = spread(self.model, post, q, self.withheld, extra)
+            reg, tool = within["registered"], within["registered_tool"]
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
                    "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),
-                   "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm)}
+                   "before_absolute_mm": _clean(before.absolute_mm), "after_absolute_mm": _clean(after.absolute_mm),
+                   "after_interval_mm": [_clean(reg.low_mm), _clean(reg.high_mm)],
+                   "after_tool_interval_mm": [_clean(tool.low_mm), _clean(tool.high_mm)],
+                   "after_tool_directions": _clean(tool.directions)}
             if label:
                 out[label] = doc
             else:
                 out.update(doc)
-        out.update({"noise_floor_mm": _clean(floor), "unexplained_mm": _clean(unexplained), "workspace": where,
+        out.update({"interval_probability": INTERVAL_PROBABILITY, "noise_floor_mm": _clean(floor), "unexplained_mm": _clean(unexplained), "workspace": where,
                     "points": int(q.shape[0]), "prior": (self.prior or Prior()).describe()})
         return out
 

@@ -219,6 +219,18 @@ def render(cal) -> str:
                      f"after base and TCP fit {pred['before_tool_mm']:.3f} -> "
                      f"{pred['after_tool_mm']:.3f} mm, after base fit {pred['before_mm']:.3f} -> {pred['after_mm']:.3f} mm "
                      f"(the robot's repeatability and the tracker's noise, {pred['noise_floor_mm']:.3f} mm, included)")
+        low, high = pred["after_tool_interval_mm"]
+        lines.append(f"one robot's figure after base and TCP fit lies between {low:.3f} and {high:.3f} mm RMS with "
+                     f"{100 * pred['interval_probability']:.0f} % probability: {_directions_words(pred['after_tool_directions'])}")
     for note in doc["notes"]:
         lines.append(f"note: {note}")
     return "\n".join(lines)
+
+
+def _directions_words(directions: float) -> str:
+    """Why the interval is as wide as it is, in words (``directions``: `predict.Spread.directions`)."""
+    if directions < 4:
+        return (f"the error rests on about {directions:.1f} independent directions, so the expected figure above "
+                "is an average over robots and one robot's can be far from it")
+    return f"the error spreads over about {directions:.0f} independent directions"
+

@@ -204,8 +204,11 @@ def summary_sentences(model: RobotModel, ho: HeldOut | None) -> list[str]:
         if pred:
             out.append(f"No held-out points were given; from the calibration's uncertainties alone the error after "
                        f"fitting the base frame and the TCP is predicted to go from {pred.get('before_tool_mm', float('nan')):.3f} "
-                       f"to {pred.get('after_tool_mm', float('nan')):.3f} mm RMS over {pred.get('workspace', 'the workspace')} "
-                       "(a prediction, not a measurement: validate on tracker points to know).")
+                       f"to {pred.get('after_tool_mm', float('nan')):.3f} mm RMS over {pred.get('workspace', 'the workspace')}"
+                       + (" ({:.3f} to {:.3f} mm with {:.0f} % probability)".format(
+                           *pred["after_tool_interval_mm"], 100 * pred.get("interval_probability", 0.9))
+                          if pred.get("after_tool_interval_mm") else "")
+                       + " (a prediction, not a measurement: validate on tracker points to know).")
         else:
             out.append("No held-out points were given and the model records no predicted accuracy: validate it on "
                        "laser-tracker points before trusting it.")
