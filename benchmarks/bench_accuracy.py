@@ -13,7 +13,8 @@ a user lives with). The noise floor (the true robot) is about 0.023 mm.
 Rows:
 * combined on the default `perigon plan` session (10 sets), on every draw (target <= 0.040 mm);
 * pec, radius, combined on the paper's plan: mean reduction and how many draws were made worse,
-  with the guard (perigon.guard, the default) and without it (--guard 0);
+  with the guard (perigon.guard, the default) and without it (--guard 0); and without any noise
+  (session and tracker: "perfect data"), --guard 0: what the plan itself lets the method reach;
 * the predicted after-calibration error (from the covariances alone) against the measured one: the
   expected RMS within +-30 %, and the predicted 90 % interval holding it;
 * tracker with a reflector at (20, -10, 60) mm in the flange frame, unknown (target <= 0.03 mm);
@@ -43,9 +44,10 @@ import numpy as np
 from perigon.calibrate import Session, calibrate
 from perigon.model import load_robot
 from perigon.planning import plan_poses
+from perigon.predict import rms_draws
 from perigon.rig import default_rig
 from perigon.sim.run import simulate
-from perigon.sim.world import random_robot
+from perigon.sim.world import NoiseSettings, random_robot
 from perigon.validate import validate
 
 SEEDS = tuple(range(100, 140))
@@ -69,21 +71,26 @@ class Outcome:
     predicted_tool_rms: float
     floor_tool: float
     predicted_tool_interval: tuple[float, float]   # 90 % interval of the RMS after base and TCP fit [mm]
+    ideal_within_30pct: float    # probability that the expected RMS is within 30 % of one robot's (posterior)
 
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
-            tracker: bool = False, noise_seed: int | None = None, guard: float | None = None) -> Outcome:
+            tracker: bool = False, noise_seed: int | None = None, guard: float | None = None,
+            noise: NoiseSettings | None = None) -> Outcome:
     """One draw: the robot and laser mounting of ``seed``, the noise (and validation points) of
     ``noise_seed`` (default: the same seed)."""
     options = dict(laser_error(seed))
     options.update(world or {})
     sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed if noise_seed is None else noise_seed, plan=plan,
-                   world_options=options)
+                   world_options=options, noise=noise or NoiseSettings())
     session = Session.from_simulation(sim, tracker=tracker, nominal_id=ROBOT)
     kw = {} if guard is None else {"guard": guard}
     cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"), **kw)
     # the user's nominal reflector offset is its drawing's (here the true one); the calibrated model
     # brings its own estimate, as `perigon validate` takes it from the model file
+    pred = cal.extra["predicted"]
+    _, post = cal.robot_covariances()
+    draws = rms_draws(cal.model, post, sim.tracker.q, cal.withheld, math.hypot(pred["noise_floor_mm"], pred["unexplained_mm"]))
     v = validate(nominal, cal.model, sim.tracker, tool_mm=sim.world.tracker_tool_mm,
                  calibrated_tool_mm=cal.extra.get("tracker_tool_mm")).summary()
     floor = validate(nominal, sim.world.robot, sim.tracker, tool_mm=sim.world.tracker_tool_mm).summary()
@@ -91,7 +98,8 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
                    v["registered_tool"]["nominal"]["mean_mm"], v["registered_tool"]["calibrated"]["mean_mm"],
                    v["registered_tool"]["calibrated"]["rms_mm"], cal.extra["predicted"]["after_tool_mm"],
                    floor["registered_tool"]["calibrated"]["mean_mm"],
-                   tuple(cal.extra["predicted"]["after_tool_interval_mm"]))
+                   tuple(pred["after_tool_interval_mm"]),
+                   float(np.mean(np.abs(pred["after_tool_mm"] / draws - 1.0) <= 0.30)))
 
 
 def summarise(outs: list[Outcome]) -> dict:
@@ -110,6 +118,7 @@ def summarise(outs: list[Outcome]) -> dict:
             "worst_reg_pct": float(red_reg.min()), "worst_tool_pct": float(red_tool.min()),
             "predicted_over_measured": [float(v) for v in ratio],
             "predicted_within_30pct": int(np.sum(np.abs(ratio - 1) <= 0.30)),
+            "ideal_within_30pct": float(sum(o.ideal_within_30pct for o in outs)),
             "interval_holds": int(sum(o.predicted_tool_interval[0] <= o.after_tool_rms <= o.predicted_tool_interval[1]
                                       for o in outs)),
             "noise_floor_tool_mm": float(np.mean([o.floor_tool for o in outs]))}
@@ -137,6 +146,8 @@ def run(draws: int = len(SEEDS), progress=None, first_seed: int | None = None) -
         row(f"{m}, paper plan", m)
     for m in ("pec", "radius", "combined"):
         row(f"{m}, paper plan, no guard (--guard 0)", m, guard=0.0)
+    for m in ("pec", "radius", "combined"):
+        row(f"{m}, paper plan, perfect data (--guard 0)", m, guard=0.0, noise=NoiseSettings.off())
     row("tracker, reflector (20, -10, 60) mm unknown", "tracker", world={"tracker_tool_mm": REFLECTOR_MM},
         tracker=True)
     row("combined, planned, R 5 um off, PSD1 0.05 mm off axis", "combined", plan=planned,
@@ -180,7 +191,7 @@ def render(res: dict) -> str:
              "unknown; 10 sets, 50 held-out tracker points; mean errors in mm; 'tool' = after base and TCP fit "
              f"(the figure to read), 'reg' = after base fit; planning took {res['plan_s']:.1f} s",
              f"{'row':<56} {'tool after, each draw (mm)':<28} {'mean':>6} {'max':>6} {'red. reg':>9} {'red. tool':>9} "
-             f"{'worse reg/tool':>14} {'worst':>7} {'pred. +-30%':>11} {'90% int.':>8}"]
+             f"{'worse reg/tool':>14} {'worst':>7} {'pred. +-30%':>11} {'ideal':>5} {'90% int.':>8}"]
     for name, r in res["rows"].items():
         each = " ".join(f"{v:.3f}" for v in r["after_tool_mm"])
         if len(each) > 27:
@@ -188,12 +199,15 @@ def render(res: dict) -> str:
         lines.append(f"{name:<56} {each:<28} {r['after_tool_mean_mm']:6.3f} {r['after_tool_max_mm']:6.3f} {r['reduction_reg_pct_mean']:8.1f}% "
                      f"{r['reduction_tool_pct_mean']:8.1f}% {r['worse_reg']:>6}/{r['worse_tool']:<7} "
                      f"{min(r['worst_reg_pct'], r['worst_tool_pct']):6.1f}% "
-                     f"{r['predicted_within_30pct']:>5}/{r['draws']:<5} {r['interval_holds']:>3}/{r['draws']}")
-    floor = np.mean([r["noise_floor_tool_mm"] for r in res["rows"].values()])
+                     f"{r['predicted_within_30pct']:>5}/{r['draws']:<5} {r['ideal_within_30pct']:5.1f} "
+                     f"{r['interval_holds']:>5}/{r['draws']}")
+    floor = np.mean([r["noise_floor_tool_mm"] for name, r in res["rows"].items() if "perfect data" not in name])
     lines.append(f"noise floor (the true robot, after base and TCP fit): {floor:.3f} mm; 'worst' = the smallest "
                  "reduction over the draws (negative: made worse); 'pred.' = draws where the predicted RMS error "
-                 "after base and TCP fit (from the covariances alone) is within 30 % of the measured RMS; '90% int.' = "
-                 "draws where the predicted 90 % interval of that RMS holds the measured one")
+                 "after base and TCP fit (from the covariances alone) is within 30 % of the measured RMS; 'ideal' = how many "
+                 "draws a prediction that knows the posterior exactly would get so, expected (the sum over the draws of "
+                 "the probability that the expected RMS lies within 30 % of one robot's); '90% int.' = draws where the "
+                 "predicted 90 % interval of that RMS holds the measured one")
     ns = res.get("noise_study")
     if ns:
         lines.append(f"the worst planned draw (seed {ns['seed']}, {ns['after_tool_mm']:.3f} mm) again with {ns['draws']} "

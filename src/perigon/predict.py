@@ -161,42 +161,48 @@ class Spread:
     directions: float         # effective number of independent error directions
 
 
-def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
-           floor_mm: float = 0.0, frames=("registered", "registered_tool")) -> dict[str, Spread]:
-    """The interval that holds a robot's RMS position error [mm] at q (N, n) [rad] with
-    `INTERVAL_PROBABILITY`, per frame, where the parameter error is Gaussian with mean ``bias`` (5n,)
-    and ``covariance`` (5n, 5n) (the posterior: the truth as the data and the prior leave it).
+def rms_draws(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
+              floor_mm: float = 0.0, frame: str = "registered_tool") -> np.ndarray:
+    """(`INTERVAL_DRAWS`,) seeded draws of one robot's RMS position error [mm] at q (N, n) [rad] in
+    the validation ``frame``, where the parameter error is Gaussian with mean ``bias`` (5n,) and
+    ``covariance`` (5n, 5n) (the posterior: the truth as the data and the prior leave it).
 
     With C = L L^T and the frame's Gram matrix G / N, the mean square is d + 2 c.y + sum lambda_k y_k^2
-    for y standard normal (lambda, U the eigenpairs of L^T G L / N, c = U^T L^T G b / N, d = b^T G b / N):
-    its percentiles come from `INTERVAL_DRAWS` seeded draws of y (no closed form exists for this
-    distribution; 8192 draws put the 5th and 95th percentiles within about 1 % of their value).
-    ``floor_mm`` (RMS: the robot's repeatability and the tracker's noise) is added in quadrature as
-    what N points show of it after the fit: floor^2 chi^2(3N - k) / 3N, k = 6 (base) or 9 (base and
-    TCP) unknowns fitted to the noise too. Over 50 points it still spreads by +-6 % and sits 3 % below
-    floor (the mean figures, `from_mean_squares`, add floor itself): that matters where the floor is
-    most of the error, as on a planned session."""
-    jacs = _projected_jacobians(model, q)
-    n = q.shape[0]
+    for y standard normal (lambda, U the eigenpairs of L^T G L / N, c = U^T L^T G b / N, d = b^T G b / N),
+    a generalised chi-square with no closed form: 8192 draws put its 5th and 95th percentiles within
+    about 1 % of their value. ``floor_mm`` (RMS: the robot's repeatability and the tracker's noise) is
+    added in quadrature as what N points show of it after the fit: floor^2 chi^2(3N - k) / 3N, k = 6
+    (base) or 9 (base and TCP) unknowns fitted to the noise too. Over 50 points it still spreads by
+    +-6 % and sits 3 % below floor (the mean figures, `from_mean_squares`, add floor itself): that
+    matters where the floor is most of the error, as on a planned session."""
+    gram = _projected_jacobians(model, q)[f"{frame}_gram"] / q.shape[0]
     w, v = np.linalg.eigh(covariance)
     root = v * np.sqrt(np.clip(w, 0.0, None))                 # C = root root^T
     b = np.zeros(covariance.shape[0]) if bias is None else np.asarray(bias, dtype=float)
     rng = np.random.default_rng(INTERVAL_SEED)
     y = rng.standard_normal((INTERVAL_DRAWS, covariance.shape[0]))
+    fitted = {"absolute": 0, "registered": 6, "registered_tool": 9}[frame]
+    floor_sq = floor_mm ** 2 * rng.chisquare(3 * q.shape[0] - fitted, INTERVAL_DRAWS) / (3 * q.shape[0])
+    lam, u = np.linalg.eigh(root.T @ gram @ root)
+    lam = np.clip(lam, 0.0, None)
+    c = u.T @ (root.T @ (gram @ b))
+    ms = (y * y) @ lam + 2.0 * (y @ c) + float(b @ gram @ b)
+    return np.sqrt(np.clip(ms, 0.0, None) + floor_sq)
+
+
+def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
+           floor_mm: float = 0.0, frames=("registered", "registered_tool")) -> dict[str, Spread]:
+    """Per validation frame, the interval that holds one robot's RMS position error [mm] with
+    `INTERVAL_PROBABILITY` (the percentiles of `rms_draws`) and the number of independent
+    directions the error rests on."""
+    gram_n = {f: _projected_jacobians(model, q)[f"{f}_gram"] / q.shape[0] for f in frames}
     tail = (1.0 - INTERVAL_PROBABILITY) / 2.0
     out = {}
     for frame in frames:
-        fitted = {"absolute": 0, "registered": 6, "registered_tool": 9}[frame]
-        floor_sq = floor_mm ** 2 * rng.chisquare(3 * n - fitted, INTERVAL_DRAWS) / (3 * n)
-        gram = jacs[f"{frame}_gram"] / n
-        lam, u = np.linalg.eigh(root.T @ gram @ root)
-        lam = np.clip(lam, 0.0, None)
-        c = u.T @ (root.T @ (gram @ b))
-        ms = (y * y) @ lam + 2.0 * (y @ c) + float(b @ gram @ b)
-        rms = np.sqrt(np.clip(ms, 0.0, None) + floor_sq)
-        low, high = np.quantile(rms, (tail, 1.0 - tail))
-        total = float(lam.sum())
-        out[frame] = Spread(float(low), float(high), total ** 2 / float(np.sum(lam ** 2)) if total > 0 else 0.0)
+        low, high = np.quantile(rms_draws(model, covariance, q, bias, floor_mm, frame), (tail, 1.0 - tail))
+        m = gram_n[frame] @ covariance
+        total = float(np.trace(m))                     # sum of the weights; sum of squares: trace(m m)
+        out[frame] = Spread(float(low), float(high), total ** 2 / float(np.sum(m * m.T)) if total > 0 else 0.0)
     return out
 
 
