@@ -620,6 +620,35 @@ def test_batch_ik_answers_do_not_depend_on_the_batch():
             assert few.position_error_mm[0] == pytest.approx(many.position_error_mm[i], rel=1e-6)
 
 
+def test_skipped_poses_are_not_solved_and_the_others_answer_as_before():
+    """``skip``: a skipped pose comes back at its start, unsuccessful, and takes no iteration or
+    restart; every other pose gets the answer it gets without the skip (without restarts, whose
+    random starts are drawn for all the failed poses of a batch at once), in both front ends."""
+    rng = np.random.default_rng([RNG_SEED, 29])
+    params = random_params(rng)
+    limits = np.tile([-3.0, 3.0], (6, 1))
+    q_true = rng.uniform(-1.5, 1.5, (30, 6))
+    target = kin.forward("dh", params, q_true)
+    target[::5, :3, 3] += 5000.0                              # unreachable: skipped below
+    q0 = q_true + rng.normal(0, 0.2, q_true.shape)
+    skip = np.zeros(30, dtype=bool)
+    skip[::5] = True
+    skip[1] = True                                            # a reachable pose skipped too
+    plain = kin.inverse("dh", params, target[~skip], q0[~skip], limits, restarts=0)
+    assert plain.success.sum() >= 20
+    kin.clear_caches()
+    got = kin.inverse("dh", params, target, q0, limits, restarts=0, skip=skip)
+    assert not got.success[skip].any()
+    np.testing.assert_array_equal(got.q[skip], q0[skip])
+    np.testing.assert_allclose(got.q[~skip], plain.q, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.success[~skip], plain.success)
+    assert got.iterations == plain.iterations                 # the unreachable ones ran no iteration
+    urdf_like = kin.inverse_generic(lambda q: kin.forward("dh", params, q), lambda q: kin.joint_jacobian("dh", params, q),
+                                    6, target, q0, limits, restarts=0, skip=skip)
+    np.testing.assert_allclose(urdf_like.q, got.q, rtol=0, atol=1e-12)
+    assert not urdf_like.success[skip].any()
+
+
 def test_ik_memo_answers_only_what_the_seed_cannot_change(monkeypatch):
     """`inverse` keeps its last batch answers: a repeat (any seed) where no restart drew random
     starts is the same answer, bit for bit, as computing afresh; where restarts drew, another seed

@@ -110,6 +110,32 @@ def test_a_plan_is_kept_when_the_papers_plan_cannot_be_judged():
     assert res.paper_value is None and "could not be judged" in res.paper_note
 
 
+def test_the_planner_skips_the_second_poses_of_sets_already_out_of_reach():
+    """nominal_joints solves no pose 2 of a candidate set whose pose 1 is out of reach somewhere:
+    every feasible set keeps the joints an unskipped move along the beam gives it."""
+    import numpy as np
+
+    from perigon.controller import commanded_joints, joint_hints, move_along_beam, nominal_targets, wrist_flipped
+    from perigon.planning import candidate_placements, planner_home, random_sets
+
+    rig = RIG
+    places = candidate_placements(rig)
+    big = replace(rig, placements=tuple(places))
+    sets = random_sets(60, len(places), np.random.default_rng(5), max_tilt_deg=45.0)
+    plan = Plan("candidates", tuple(sets))
+    q, feasible = nominal_joints(NOMINAL, big, plan, start=planner_home(NOMINAL))
+    targets, moves, _, _, _ = nominal_targets(NOMINAL, big, plan)
+    hints, has_hint = joint_hints(plan, 6)
+    q1, ok, _ = commanded_joints(NOMINAL, targets, np.where(has_hint[:, None], hints, planner_home(NOMINAL)),
+                                 wrist_flipped(plan) & ~has_hint)
+    whole = move_along_beam(NOMINAL, big, q1, moves)
+    set_in = ok.reshape(60, 5).all(axis=1)
+    assert 0 < feasible.sum() and (~set_in).sum() > 0          # both kinds are in the pool
+    assert not feasible[~set_in].any()
+    np.testing.assert_allclose(q[feasible, :, 1].reshape(-1, 6), whole.q.reshape(60, 5, 6)[feasible].reshape(-1, 6),
+                               rtol=0, atol=1e-12)
+
+
 def test_the_papers_plan_is_judged_on_the_joints_the_acquisition_commands():
     plan = paper_plan(10)
     q, ok = nominal_joints(NOMINAL, RIG, plan, strict=False)

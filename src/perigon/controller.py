@@ -131,13 +131,17 @@ def commanded_joints(nominal: RobotModel, targets: np.ndarray, q_start: np.ndarr
     return q, ok, err
 
 
-def move_along_beam(nominal: RobotModel, rig: Rig, q1: np.ndarray, moves: np.ndarray, *, seed: int = 0):
-    """Pose-2 joints: the nominal flange moved back along the nominal beam by ``moves`` [mm]."""
+def move_along_beam(nominal: RobotModel, rig: Rig, q1: np.ndarray, moves: np.ndarray, *, seed: int = 0,
+                    skip: np.ndarray | None = None):
+    """Pose-2 joints: the nominal flange moved back along the nominal beam by ``moves`` [mm];
+    ``skip`` (T,) bool: targets not to solve (the planner's candidate sets already out of reach)."""
     t_nom = nominal.fk(q1)
     beam = t_nom[:, :3, :3] @ laser_direction_local(rig.laser_tilt)
     tgt = t_nom.copy()
     tgt[:, :3, 3] -= moves[:, None] * beam
-    return nominal.ik(tgt, q1, seed=seed, restarts=6)
+    if skip is None or not np.any(skip):
+        return nominal.ik(tgt, q1, seed=seed, restarts=6)
+    return nominal.ik(tgt, q1, seed=seed, restarts=6, skip=skip)
 
 
 def target_labels(plan: Plan) -> list[str]:

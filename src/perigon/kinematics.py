@@ -716,7 +716,7 @@ class IKResult:
 def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndarray,
             limits: np.ndarray | None = None, *, tol_mm: float = 1e-7, tol_rad: float = 1e-10,
             max_iter: int = 60, length_scale_mm: float = 200.0, restarts: int = 3,
-            seed: int = 0, singular_tol: float = 1e-4) -> IKResult:
+            seed: int = 0, singular_tol: float = 1e-4, skip: np.ndarray | None = None) -> IKResult:
     """Numeric inverse kinematics for full flange poses, vectorised over poses.
 
     target: (N, 4, 4) wanted flange poses (mm); q0: (N, n) or (n,) starting joint angles [rad];
@@ -724,7 +724,10 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     6-vector of position error and ``length_scale_mm`` x rotation error) with steps clipped to the
     limits. Poses that have not converged after ``max_iter`` iterations are restarted from seeded
     random joint vectors inside the limits up to ``restarts`` times. A pose is successful only when
-    its position error is below ``tol_mm`` and its rotation error below ``tol_rad``.
+    its position error is below ``tol_mm`` and its rotation error below ``tol_rad``. ``skip`` (N,)
+    bool: poses not to solve (returned at their start, unsuccessful), such as the other poses of a
+    planner's candidate set that is already out of reach: an unreachable pose costs every iteration
+    and every restart.
 
     A single pose (N = 1) runs the same iteration in plain Python floats (`_inverse_one`).
     """
@@ -739,7 +742,11 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     if limits is not None:
         lo, hi = np.asarray(limits, dtype=float).T
         q = np.clip(q, lo, hi)
-    if big_n == 1 and np.isfinite(target).all() and np.isfinite(q).all():
+    if skip is not None:
+        skip = np.asarray(skip, dtype=bool).reshape(big_n)
+        if not skip.any():
+            skip = None
+    if big_n == 1 and skip is None and np.isfinite(target).all() and np.isfinite(q).all():
         return _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
                             max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
                             seed=seed, singular_tol=singular_tol)
@@ -747,7 +754,8 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     if big_n <= IK_MEMO_MAX_N:
         key = (convention, params.tobytes(), target.shape, target.tobytes(), q.tobytes(),
                None if limits is None else np.asarray(limits, dtype=float).tobytes(),
-               tol_mm, tol_rad, max_iter, length_scale_mm, restarts, singular_tol)
+               tol_mm, tol_rad, max_iter, length_scale_mm, restarts, singular_tol,
+               None if skip is None else skip.tobytes())
         hit = _IK_MEMO.get(key)
         if hit is not None and hit[0] in (None, seed):
             lru.touch(_IK_MEMO, key)
@@ -756,7 +764,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     result = _inverse_batch(lambda qq: forward(convention, params, qq),
                             lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
                             tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
-                            restarts=restarts, seed=seed, singular_tol=singular_tol, draws=draws)
+                            restarts=restarts, seed=seed, singular_tol=singular_tol, draws=draws, skip=skip)
     if key is not None:
         # an answer that needed no restart drew no random start: it holds for every seed
         lru.put(_IK_MEMO, key, (seed if draws else None, _copied(result)), IK_MEMO_SIZE)
@@ -778,10 +786,10 @@ def _copied(res: "IKResult") -> "IKResult":
 def inverse_generic(forward_fn, jacobian_fn, n: int, target: np.ndarray, q0: np.ndarray,
                     limits: np.ndarray | None = None, *, tol_mm: float = 1e-7, tol_rad: float = 1e-10,
                     max_iter: int = 60, length_scale_mm: float = 200.0, restarts: int = 3,
-                    seed: int = 0, singular_tol: float = 1e-4) -> IKResult:
+                    seed: int = 0, singular_tol: float = 1e-4, skip: np.ndarray | None = None) -> IKResult:
     """`inverse` for any serial model given as functions: ``forward_fn(q)`` (N, 4, 4) [mm] and
     ``jacobian_fn(q)`` (N, 6, n), the geometric joint Jacobian (a URDF-born model); the same damped
-    least squares, steps, restarts and random draws as `inverse`'s batch iteration, for any N."""
+    least squares, steps, restarts, random draws and ``skip`` as `inverse`'s batch iteration, for any N."""
     target = np.asarray(target, dtype=float)
     if target.ndim == 2:
         target = target[None]
@@ -793,15 +801,18 @@ def inverse_generic(forward_fn, jacobian_fn, n: int, target: np.ndarray, q0: np.
         q = np.clip(q, lo, hi)
     return _inverse_batch(forward_fn, jacobian_fn, target, q, lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
                           max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts, seed=seed,
-                          singular_tol=singular_tol)
+                          singular_tol=singular_tol,
+                          skip=None if skip is None else np.asarray(skip, dtype=bool).reshape(big_n))
 
 
 def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, lo, hi, *, tol_mm: float,
                    tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
-                   singular_tol: float, draws: list | None = None) -> IKResult:
+                   singular_tol: float, draws: list | None = None, skip: np.ndarray | None = None) -> IKResult:
     """The batch damped least squares of `inverse` (targets (N, 4, 4), starts q (N, n) inside lo, hi);
-    ``draws`` (a list) gets an entry for every restart that drew random starts."""
+    ``draws`` (a list) gets an entry for every restart that drew random starts; ``skip`` (N,) bool
+    marks poses never iterated nor restarted."""
     big_n, n = q.shape
+    live = np.ones(big_n, dtype=bool) if skip is None else ~skip
     rng = np.random.default_rng(seed)
     sample_lo, sample_hi = _restart_range(lo, hi, n)
     total_iter = 0
@@ -813,7 +824,7 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
         tgt = target[idx]
         err, e_p, e_r = _pose_error_fn(forward_fn, tgt, q, length_scale_mm)
         cost = np.einsum("ij,ij->i", err, err)
-        active = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)))
+        active = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)) & live[idx])
         it = 0
         for it in range(1, max_iter + 1):
             if active.size == 0:
@@ -848,7 +859,7 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
     total_iter += it
     _, e_p, e_r = _pose_error_fn(forward_fn, target, q, length_scale_mm)
     for _ in range(restarts):
-        bad = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)))
+        bad = np.flatnonzero(~((e_p < tol_mm) & (e_r < tol_rad)) & live)
         if bad.size == 0:
             break
         start = rng.uniform(sample_lo, sample_hi, size=(bad.size, n))
@@ -866,7 +877,7 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
     jac[:, 3:] *= length_scale_mm
     sv = np.linalg.svd(jac, compute_uv=False)
     near_singular = sv[:, -1] / sv[:, 0] < singular_tol
-    success = (e_p < tol_mm) & (e_r < tol_rad)
+    success = (e_p < tol_mm) & (e_r < tol_rad) & live
     return IKResult(q, success, e_p, e_r, near_singular, total_iter)
 
 

@@ -130,7 +130,9 @@ def nominal_joints(nominal: RobotModel, rig: Rig, plan: Plan, seed: int = 0, str
     else:
         q_start = np.where(has_hint[:, None], hints, start)
     q1, ok, _ = commanded_joints(nominal, targets, q_start, flip, seed=seed)
-    second = move_along_beam(nominal, rig, q1, moves, seed=seed)
+    # a set with a station out of reach is out whatever its second poses do: they are not solved
+    set_out = np.repeat(~ok.reshape(s, 5).all(axis=1), 5)
+    second = move_along_beam(nominal, rig, q1, moves, seed=seed, skip=set_out)
     q2 = second.q
     ok &= second.success
     if not strict:
