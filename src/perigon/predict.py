@@ -57,10 +57,12 @@ _WORKSPACES: dict[tuple, tuple] = {}
 
 
 def clear_caches() -> None:
-    """Forget the kept workspaces and projected Jacobians (for benchmarks timing a cold start)."""
+    """Forget the kept workspaces, projected Jacobians and standard draws (for benchmarks timing a
+    cold start)."""
     _WORKSPACES.clear()
     _PROJECTED.clear()
     _GAINS.clear()
+    _DRAWS.clear()
 
 
 def _table(model: RobotModel) -> bytes:
@@ -174,20 +176,47 @@ def rms_draws(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np
     added in quadrature as what N points show of it after the fit: floor^2 chi^2(3N - k) / 3N, k = 6
     (base) or 9 (base and TCP) unknowns fitted to the noise too. Over 50 points it still spreads by
     +-6 % and sits 3 % below floor (the mean figures, `from_mean_squares`, add floor itself): that
-    matters where the floor is most of the error, as on a planned session."""
+    matters where the floor is most of the error, as on a planned session. The standard draws are
+    made once per size and kept (the same numbers for every call)."""
     gram = _projected_jacobians(model, q)[f"{frame}_gram"] / q.shape[0]
     w, v = np.linalg.eigh(covariance)
     root = v * np.sqrt(np.clip(w, 0.0, None))                 # C = root root^T
     b = np.zeros(covariance.shape[0]) if bias is None else np.asarray(bias, dtype=float)
-    rng = np.random.default_rng(INTERVAL_SEED)
-    y = rng.standard_normal((INTERVAL_DRAWS, covariance.shape[0]))
-    fitted = {"absolute": 0, "registered": 6, "registered_tool": 9}[frame]
-    floor_sq = floor_mm ** 2 * rng.chisquare(3 * q.shape[0] - fitted, INTERVAL_DRAWS) / (3 * q.shape[0])
     lam, u = np.linalg.eigh(root.T @ gram @ root)
     lam = np.clip(lam, 0.0, None)
     c = u.T @ (root.T @ (gram @ b))
-    ms = (y * y) @ lam + 2.0 * (y @ c) + float(b @ gram @ b)
-    return np.sqrt(np.clip(ms, 0.0, None) + floor_sq)
+    y, y2 = _standard_draws(covariance.shape[0])
+    ms = y2 @ lam + 2.0 * (y @ c) + float(b @ gram @ b)
+    fitted = {"absolute": 0, "registered": 6, "registered_tool": 9}[frame]
+    return np.sqrt(np.clip(ms, 0.0, None) + floor_mm ** 2 * _floor_draws(q.shape[0], fitted))
+
+
+_DRAWS: dict[tuple, tuple] = {}
+
+
+def _standard_draws(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(y, y^2): `INTERVAL_DRAWS` standard normal vectors of size k, seeded, kept read-only."""
+    key = ("normal", k)
+    hit = _DRAWS.get(key)
+    if hit is None:
+        y = np.random.default_rng([INTERVAL_SEED, k]).standard_normal((INTERVAL_DRAWS, k))
+        hit = (y, y * y)
+        for a in hit:
+            a.setflags(write=False)
+        lru.put(_DRAWS, key, hit, 8)
+    return hit
+
+
+def _floor_draws(points: int, fitted: int) -> np.ndarray:
+    """chi^2(3 points - fitted) / (3 points): `INTERVAL_DRAWS` seeded draws, kept read-only."""
+    key = ("floor", points, fitted)
+    hit = _DRAWS.get(key)
+    if hit is None:
+        hit = np.random.default_rng([INTERVAL_SEED, points, fitted]).chisquare(3 * points - fitted, INTERVAL_DRAWS)
+        hit = hit / (3 * points)
+        hit.setflags(write=False)
+        lru.put(_DRAWS, key, hit, 8)
+    return hit
 
 
 def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
