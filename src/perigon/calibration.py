@@ -244,9 +244,10 @@ class Calibration:
         out = {}
         # the part of the estimate the guard withheld is an error the model keeps, known in size
         before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q, self.withheld)
-        for label, extra in (("", math.hypot(floor, unexplained)), ("model_only", 0.0)):
+        floors = (math.hypot(floor, unexplained), 0.0)
+        spreads = spread(self.model, post, q, self.withheld, floors)
+        for label, extra, within in zip(("", "model_only"), floors, spreads):
             before, after = from_mean_squares(before_sq, extra), from_mean_squares(after_sq, extra)
-            within = spread(self.model, post, q, self.withheld, extra)
             reg, tool = within["registered"], within["registered_tool"]
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),
                    "before_tool_mm": _clean(before.registered_tool_mm), "after_tool_mm": _clean(after.registered_tool_mm),

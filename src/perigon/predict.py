@@ -57,12 +57,11 @@ _WORKSPACES: dict[tuple, tuple] = {}
 
 
 def clear_caches() -> None:
-    """Forget the kept workspaces, projected Jacobians and standard draws (for benchmarks timing a
-    cold start)."""
+    """Forget the kept workspaces and projected Jacobians (for benchmarks timing a cold start). The
+    interval's standard draws stay: they are constants, the same for every model and data."""
     _WORKSPACES.clear()
     _PROJECTED.clear()
     _GAINS.clear()
-    _DRAWS.clear()
 
 
 def _table(model: RobotModel) -> bytes:
@@ -178,17 +177,34 @@ def rms_draws(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np
     +-6 % and sits 3 % below floor (the mean figures, `from_mean_squares`, add floor itself): that
     matters where the floor is most of the error, as on a planned session. The standard draws are
     made once per size and kept (the same numbers for every call)."""
-    gram = _projected_jacobians(model, q)[f"{frame}_gram"] / q.shape[0]
+    ms, _ = _model_draws(model, _root(covariance), q, bias, frame)
+    return np.sqrt(ms + floor_mm ** 2 * _floor_draws(q.shape[0], _FITTED[frame]))
+
+
+#: unknowns each validation frame fits (to the noise too)
+_FITTED = {"absolute": 0, "registered": 6, "registered_tool": 9}
+
+
+def _root(covariance: np.ndarray) -> np.ndarray:
+    """L with L L^T = covariance (symmetric square root's factor from the eigenpairs; rank-deficient
+    covariances allowed)."""
     w, v = np.linalg.eigh(covariance)
-    root = v * np.sqrt(np.clip(w, 0.0, None))                 # C = root root^T
-    b = np.zeros(covariance.shape[0]) if bias is None else np.asarray(bias, dtype=float)
+    return v * np.sqrt(np.clip(w, 0.0, None))
+
+
+def _model_draws(model: RobotModel, root: np.ndarray, q: np.ndarray, bias: np.ndarray | None,
+                 frame: str) -> tuple[np.ndarray, float]:
+    """The model's mean-square error draws (`INTERVAL_DRAWS`,) [mm^2] (see `rms_draws`) and the
+    number of independent directions, (sum lambda)^2 / sum lambda^2."""
+    gram = _projected_jacobians(model, q)[f"{frame}_gram"] / q.shape[0]
+    b = np.zeros(root.shape[0]) if bias is None else np.asarray(bias, dtype=float)
     lam, u = np.linalg.eigh(root.T @ gram @ root)
     lam = np.clip(lam, 0.0, None)
     c = u.T @ (root.T @ (gram @ b))
-    y, y2 = _standard_draws(covariance.shape[0])
-    ms = y2 @ lam + 2.0 * (y @ c) + float(b @ gram @ b)
-    fitted = {"absolute": 0, "registered": 6, "registered_tool": 9}[frame]
-    return np.sqrt(np.clip(ms, 0.0, None) + floor_mm ** 2 * _floor_draws(q.shape[0], fitted))
+    y, y2 = _standard_draws(root.shape[0])
+    ms = np.clip(y2 @ lam + 2.0 * (y @ c) + float(b @ gram @ b), 0.0, None)
+    total = float(lam.sum())
+    return ms, (total * total / float(np.sum(lam * lam)) if total > 0 else 0.0)
 
 
 _DRAWS: dict[tuple, tuple] = {}
@@ -220,19 +236,27 @@ def _floor_draws(points: int, fitted: int) -> np.ndarray:
 
 
 def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
-           floor_mm: float = 0.0, frames=("registered", "registered_tool")) -> dict[str, Spread]:
+           floor_mm=0.0, frames=("registered", "registered_tool")):
     """Per validation frame, the interval that holds one robot's RMS position error [mm] with
     `INTERVAL_PROBABILITY` (the percentiles of `rms_draws`) and the number of independent
-    directions the error rests on."""
-    gram_n = {f: _projected_jacobians(model, q)[f"{f}_gram"] / q.shape[0] for f in frames}
+    directions the error rests on: {frame: Spread}; with a sequence ``floor_mm``, one such dict per
+    floor, from the same draws."""
+    floors = [floor_mm] if np.ndim(floor_mm) == 0 else list(floor_mm)
+    root = _root(covariance)
     tail = (1.0 - INTERVAL_PROBABILITY) / 2.0
-    out = {}
+    # the order statistics np.quantile interpolates between (its default, "linear"), found by a partition
+    h = (INTERVAL_DRAWS - 1) * np.array([tail, 1.0 - tail])
+    below = np.floor(h).astype(int)
+    ranks = np.unique(np.concatenate((below, np.minimum(below + 1, INTERVAL_DRAWS - 1))))
+    out = [{} for _ in floors]
     for frame in frames:
-        low, high = np.quantile(rms_draws(model, covariance, q, bias, floor_mm, frame), (tail, 1.0 - tail))
-        m = gram_n[frame] @ covariance
-        total = float(np.trace(m))                     # sum of the weights; sum of squares: trace(m m)
-        out[frame] = Spread(float(low), float(high), total ** 2 / float(np.sum(m * m.T)) if total > 0 else 0.0)
-    return out
+        ms, directions = _model_draws(model, root, q, bias, frame)
+        chi = _floor_draws(q.shape[0], _FITTED[frame])
+        for k, f in enumerate(floors):
+            part = np.partition(ms + f * f * chi, ranks)
+            lo, hi = (part[below] + (h - below) * (part[np.minimum(below + 1, INTERVAL_DRAWS - 1)] - part[below]))
+            out[k][frame] = Spread(float(np.sqrt(lo)), float(np.sqrt(hi)), directions)
+    return out[0] if np.ndim(floor_mm) == 0 else out
 
 
 def from_mean_squares(mean_sq: tuple[float, float, float], floor_mm: float = 0.0) -> Prediction:
