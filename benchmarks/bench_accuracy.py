@@ -21,7 +21,8 @@ Rows:
 * combined on the planned session with the plate radius 5 um off rig.toml and PSD1 0.05 mm off the
   table axis, and with the table placed 0.5 mm / 0.05 deg (sigma) away from where the plan says;
 * the paper's Table 1 robot on the planned session;
-* combined on the planned session with the plate radius 5, 10, 20, 50 um off (how well R must be known);
+* combined on the planned session with the plate radius 5, 10, 20, 50 um off (how well R must be known),
+  and 5 um off with rig.toml saying R is known to 5 um (table.radius_sd_um: the prediction counts it);
 * the worst planned draw's robot again with 50 other noise draws: is the worst draw its robot or its noise?
 
 The guard's form was chosen looking at seeds 100-139 and its threshold looking at those and at seeds
@@ -36,7 +37,7 @@ import math
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -135,9 +136,9 @@ def run(draws: int = len(SEEDS), progress=None, first_seed: int | None = None) -
     t_plan = time.perf_counter() - t0
     out = {"robot": ROBOT, "seeds": list(seeds), "plan_s": t_plan, "rows": {}}
 
-    def row(name, method, **kw):
+    def row(name, method, rig_file=None, **kw):
         t = time.perf_counter()
-        outs = [run_one(nominal, rig, method, s, **kw) for s in seeds]
+        outs = [run_one(nominal, rig_file or rig, method, s, **kw) for s in seeds]
         out["rows"][name] = {**summarise(outs), "method": method, "seconds": time.perf_counter() - t}
         say(f"{name}: done")
 
@@ -158,6 +159,8 @@ def run(draws: int = len(SEEDS), progress=None, first_seed: int | None = None) -
     out["rows"]["combined, planned, paper Table 1 (seed 0)"] = {**summarise(t1), "method": "combined"}
     for um in RADIUS_ERRORS_UM:
         row(f"combined, planned, R {um:g} um off", "combined", plan=planned, world={"radius_error_mm": um / 1000})
+    row("combined, planned, R 5 um off, rig.toml says +-5 um", "combined", plan=planned,
+        rig_file=replace(rig, radius_sd_mm=0.005), world={"radius_error_mm": 0.005})
     out["noise_study"] = noise_study(nominal, rig, planned, out["rows"]["combined, planned"], seeds)
     say("noise study: done")
     return out

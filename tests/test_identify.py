@@ -310,3 +310,44 @@ def test_the_last_evaluation_is_kept_and_handed_out_as_copies(noisy, monkeypatch
     problem.evaluate(z)
     problem.evaluate(z)
     assert len(calls) == 6
+
+
+def test_a_held_radius_known_to_a_tolerance_carries_its_doubt_into_the_covariance():
+    """rig.toml table.radius_sd_um: the estimators hold R (it fixes the scale), and the covariance
+    gains sd^2 s s^T with s the estimate's change per mm of R, which must be what moving the held R
+    does to the estimate (checked by finite differences: the same data with R 1 um larger); the
+    estimate itself does not change."""
+    from dataclasses import replace
+
+    sim = simulate(NOMINAL, RIG, errors="random", seed=8, sets=6)
+    ses = Session.from_simulation(sim, tracker=False, nominal_id="er3b-c30")
+    plain = calibrate(ses, "combined", guard=0.0)
+    sd = 0.005
+    known = calibrate(replace(ses, rig=replace(ses.rig, radius_sd_mm=sd)), "combined", guard=0.0)
+    np.testing.assert_array_equal(known.solution.x, plain.solution.x)
+    added = known.solution.covariance - plain.solution.covariance
+    delta = 0.001
+    moved = calibrate(replace(ses, rig=replace(ses.rig, radius_mm=ses.rig.radius_mm + delta)), "combined", guard=0.0)
+    assert np.array_equal(moved.solution.free, plain.solution.free)
+    s = (moved.solution.x - plain.solution.x)[plain.solution.free] / delta      # per mm of R
+    expected = sd * sd * np.outer(s, s)
+    assert np.linalg.norm(added - expected) <= 0.01 * np.linalg.norm(expected)
+    assert np.all(np.diag(added) >= 0) and np.diag(added).max() > 0
+    assert known.extra["predicted"]["after_tool_mm"] > plain.extra["predicted"]["after_tool_mm"]
+
+
+def test_the_rig_file_says_how_well_r_is_known(tmp_path):
+    """table.radius_sd_um (um) reads into Rig.radius_sd_mm (mm) and is written back; absent, R is
+    taken as exact (0) and the table keeps its old keys."""
+    from dataclasses import replace
+
+    from perigon.rig import load_rig
+
+    import tomllib
+
+    RIG.save(tmp_path / "plain.toml")
+    assert "radius_sd_um" not in tomllib.loads((tmp_path / "plain.toml").read_text())["table"]
+    assert load_rig(tmp_path / "plain.toml").radius_sd_mm == 0.0
+    replace(RIG, radius_sd_mm=0.005).save(tmp_path / "known.toml")
+    assert tomllib.loads((tmp_path / "known.toml").read_text())["table"]["radius_sd_um"] == 5.0
+    assert load_rig(tmp_path / "known.toml").radius_sd_mm == pytest.approx(0.005, rel=1e-12)

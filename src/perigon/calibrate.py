@@ -31,6 +31,7 @@ import numpy as np
 
 from .calibration import Calibration, apply_guard, calibrated_model, finish, nominal_of  # noqa: F401  (the public names)
 from .constraints.base import ROBOT, Method
+from .constraints.radius import RADIUS
 from .errors import InputError
 from .guard import DEFAULT_SIGMA as GUARD_SIGMA
 from .identify import (DEFAULT_THRESHOLD, F_SCALE, LOSSES, Problem, default_candidates, parse_params, prior_vector,
@@ -123,8 +124,9 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     if prior_obj is not None:
         # every candidate is estimated; the prior holds what the data do not see at nominal
         free |= is_robot & np.array([n in set(candidates) for n in problem.names])
-    # 3. the solve
-    solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj))
+    # 3. the solve (with the doubt of what is held but known only to a tolerance: the plate radius)
+    solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj),
+                     consider=held_tolerances(problem, session, free))
     model = calibrated_model(nominal, problem, solution, method)
     cal = Calibration(method=method, session=session, model=model, problem=problem, selection=selection,
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=math.nan,
@@ -143,6 +145,17 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     if spec.report is not None:
         spec.report(cal, before)
     return finish(cal, workspace, summary=summary)
+
+
+def held_tolerances(problem: Problem, session: Session, free: np.ndarray) -> tuple[tuple[int, float], ...]:
+    """(column, sd) of the held unknowns whose value the user knows only to a tolerance, for
+    `identify.solve`'s ``consider``: the plate radius R of every radius block (rig.toml
+    table.radius_sd_um) where the method holds it."""
+    sd = float(getattr(session.rig, "radius_sd_mm", 0.0) or 0.0) if session.rig is not None else 0.0
+    if sd <= 0:
+        return ()
+    return tuple((problem.offsets[problem.display[id(b)]], sd) for b in problem.blocks[1:]
+                 if b.name == RADIUS and not free[problem.offsets[problem.display[id(b)]]])
 
 
 def _residual_rms(problem: Problem, x: np.ndarray, whitened: float) -> tuple[float, str]:

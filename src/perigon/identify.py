@@ -589,7 +589,8 @@ class Solution:
 
 @blas.one_thread                      # small problems: a second BLAS thread only adds jitter
 def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, loss: str = "linear",
-          f_scale: float = 1.0, max_nfev: int = 200, prior_sd: np.ndarray | None = None) -> Solution:
+          f_scale: float = 1.0, max_nfev: int = 200, prior_sd: np.ndarray | None = None,
+          consider: tuple[tuple[int, float], ...] = ()) -> Solution:
     """Least squares over the ``free`` columns, from ``x0`` (default: the problem's start).
 
     ``prior_sd`` (n,): standard deviation of a zero-mean Gaussian prior on each column's deviation
@@ -597,7 +598,12 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
     free column with a finite prior adds the row (x_k - x0_k) / sd_k to the whitened residuals, so
     the solution is the posterior mode (maximum a posteriori), and the covariance is the posterior
     one, (J^T J / sigma_hat^2 + diag(1 / sd^2))^-1, with sigma_hat^2 the data residual's scale over
-    its effective degrees of freedom."""
+    its effective degrees of freedom.
+
+    ``consider``: (column, sd) pairs of held columns known only to within sd (natural units), such as
+    the plate radius: the estimate moves with their error by s = -C J^T j_c / sigma_hat^2 per unit (C
+    the covariance above, j_c the column's whitened data derivative), and the covariance carries it,
+    C + sd^2 s s^T (a "consider" covariance: the held value is not estimated, its doubt is counted)."""
     from scipy.optimize import least_squares
 
     x_start = problem.x0.copy() if x0 is None else x0.copy()
@@ -713,6 +719,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
     sigma2 = float(r @ r) / max(problem.m - idx.size, 1)
     if idx.size:
         cov, sigma2 = _covariance(rf, precision, r, problem.m)
+        cov = cov + _considered(problem, x, idx, cov, sigma2, consider, loss, f_scale)
         d = np.sqrt(np.maximum(np.diag(cov), 0.0))
         std[idx] = d
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -724,6 +731,23 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
                     n_evaluations=nfev, converged=converged, status=status, message=message,
                     residual_rms_whitened=float(np.sqrt(np.mean(r ** 2))), sigma_hat=math.sqrt(sigma2), cost=cost,
                     prior_sd=full_prior)
+
+
+def _considered(problem: Problem, x: np.ndarray, idx: np.ndarray, cov: np.ndarray, sigma2: float,
+                consider, loss: str, f_scale: float) -> np.ndarray:
+    """The covariance (p, p) the held ``consider`` columns add to the free ones' (see `solve`)."""
+    out = np.zeros_like(cov)
+    consider = [(int(c), float(sd)) for c, sd in consider if sd > 0 and not np.isin(c, idx)]
+    if not consider:
+        return out
+    r, jac = problem.evaluate(x, jacobian=True)
+    if loss != "linear":
+        jac = jac * robust_residuals(r, loss, f_scale)[1][:, None]
+    jf = jac[:, idx]
+    for col, sd in consider:
+        s = -cov @ (jf.T @ jac[:, col]) / sigma2
+        out += sd * sd * np.outer(s, s)
+    return out
 
 
 def refit(problem: Problem, x: np.ndarray, columns: np.ndarray, *, loss: str = "linear",

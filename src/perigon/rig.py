@@ -79,6 +79,9 @@ class Rig:
 
     placements: tuple[Placement, ...]
     radius_mm: float = DEFAULT_RADIUS_MM
+    #: how well R is known (standard deviation [mm]; file: table.radius_sd_um): the estimators hold R
+    #: (it fixes the scale, no angle measurement finds it), and carry this into their covariance
+    radius_sd_mm: float = 0.0
     angles: np.ndarray = field(default_factory=lambda: np.radians([0.0, 90.0, 180.0, 270.0]))
     psd_aperture_mm: float = 9.0
     psd_accuracy_um: float = 0.75
@@ -119,6 +122,7 @@ class Rig:
             "robot": self.robot,
             "table": {
                 "radius_mm": float(self.radius_mm),
+                **({"radius_sd_um": round(self.radius_sd_mm * 1e3, 12)} if self.radius_sd_mm > 0 else {}),
                 "angles_deg": [round(math.degrees(a), 12) for a in self.angles],
                 "placements": [
                     {"center_mm": [float(v) for v in p.center], "axis": [float(v) for v in p.axis],
@@ -137,7 +141,8 @@ class Rig:
     def save(self, path: str | Path) -> None:
         header = ("# perigon rig: the calibration rig as the user knows it (nominal values).\n"
                   "# Lengths in mm, angles in degrees, positions in the robot base frame.\n"
-                  "# radius_mm: the paper does not give R; 100 mm is perigon's default.\n"
+                  "# radius_mm: the paper does not give R; 100 mm is perigon's default. radius_sd_um (optional):\n"
+                  "# how well R is known (one standard deviation); the calibration's uncertainty includes it.\n"
                   "# [noise]: what the estimator assumes: joint_sigma_deg = the robot's repeatability as joint\n"
                   "# noise per approach, psd_sigma_um = PSD reading noise, tracker_sigma_mm = tracker noise per axis.\n")
         atomic_write_text(path, header + toml_dumps(self.to_toml_dict()))
@@ -187,7 +192,7 @@ def _number(table: dict, key: str, default: float, where: str, source: str, posi
 #: the keys a rig file may hold, per table (a misspelt key would silently fall back to a default)
 RIG_KEYS = {"": {"name", "robot", "table", "psd", "laser", "description", "noise"},
             "noise": {"joint_sigma_deg", "psd_sigma_um", "tracker_sigma_mm"},
-            "table": {"radius_mm", "angles_deg", "placements", "center_mm", "axis", "zero_direction"},
+            "table": {"radius_mm", "radius_sd_um", "angles_deg", "placements", "center_mm", "axis", "zero_direction"},
             "placement": {"center_mm", "axis", "zero_direction"},
             "psd": {"model", "aperture_mm", "accuracy_um", "raw_scale_mm"},
             "laser": {"model", "spot_mm", "offset_mm", "tilt_deg"}}
@@ -229,6 +234,10 @@ def rig_from_dict(doc: dict[str, Any], source: str = "<rig>") -> Rig:
         raise InputError("[table] must be a table", path=source)
     _no_unknown_keys(table, "table", "[table]", source)
     radius = _number(table, "radius_mm", DEFAULT_RADIUS_MM, "table", source)
+    radius_sd_um = _number(table, "radius_sd_um", 0.0, "table", source, positive=False)
+    if radius_sd_um < 0 or radius_sd_um > 1000.0 * radius:
+        raise InputError(f"table.radius_sd_um = {radius_sd_um:g} must be a standard deviation in um, at least 0 "
+                         "and below R", path=source)
     angles_deg = table.get("angles_deg", [0.0, 90.0, 180.0, 270.0])
     angles = np.radians(_vec(angles_deg, 4, "table.angles_deg", source))
     places_raw = table.get("placements")
@@ -268,7 +277,8 @@ def rig_from_dict(doc: dict[str, Any], source: str = "<rig>") -> Rig:
     robot = doc.get("robot", "er3b-c30")
     if not isinstance(robot, str) or not robot:
         raise InputError("field 'robot' must be a robot name", path=source)
-    return Rig(placements=tuple(placements), radius_mm=radius, angles=angles, psd_aperture_mm=aperture,
+    return Rig(placements=tuple(placements), radius_mm=radius, radius_sd_mm=radius_sd_um / 1000.0, angles=angles,
+               psd_aperture_mm=aperture,
                psd_accuracy_um=accuracy, psd_raw_scale_mm=raw_scale, spot_mm=spot, laser_offset_mm=offset,
                laser_tilt=tilt, robot=robot, name=str(doc.get("name", "PEC rig")), noise=noise)
 
