@@ -14,7 +14,8 @@ Rows:
 * combined on the default `perigon plan` session (10 sets), on every draw (target <= 0.040 mm);
 * pec, radius, combined on the paper's plan: mean reduction and how many draws were made worse,
   with the guard (perigon.guard, the default) and without it (--guard 0); and without any noise
-  (session and tracker: "perfect data"), --guard 0: what the plan itself lets the method reach;
+  (session and tracker: "perfect data"), --guard 0: what the plan itself lets the method reach; and
+  with --guard-risk all (the guard counting the doubt of the parameters only the prior determines);
 * the predicted after-calibration error (from the covariances alone) against the measured one: the
   expected RMS within +-30 %, and the predicted 90 % interval holding it;
 * tracker with a reflector at (20, -10, 60) mm in the flange frame, unknown (target <= 0.03 mm);
@@ -77,7 +78,7 @@ class Outcome:
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
             tracker: bool = False, noise_seed: int | None = None, guard: float | None = None,
-            noise: NoiseSettings | None = None) -> Outcome:
+            noise: NoiseSettings | None = None, guard_risk: str | None = None) -> Outcome:
     """One draw: the robot and laser mounting of ``seed``, the noise (and validation points) of
     ``noise_seed`` (default: the same seed)."""
     options = dict(laser_error(seed))
@@ -86,6 +87,8 @@ def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "r
                    world_options=options, noise=noise or NoiseSettings())
     session = Session.from_simulation(sim, tracker=tracker, nominal_id=ROBOT)
     kw = {} if guard is None else {"guard": guard}
+    if guard_risk is not None:
+        kw["guard_risk"] = guard_risk
     cal = calibrate(session, method, workspace=(sim.tracker.q, "the validation points"), **kw)
     # the user's nominal reflector offset is its drawing's (here the true one); the calibrated model
     # brings its own estimate, as `perigon validate` takes it from the model file
@@ -149,6 +152,8 @@ def run(draws: int = len(SEEDS), progress=None, first_seed: int | None = None) -
         row(f"{m}, paper plan, no guard (--guard 0)", m, guard=0.0)
     for m in ("pec", "radius", "combined"):
         row(f"{m}, paper plan, perfect data (--guard 0)", m, guard=0.0, noise=NoiseSettings.off())
+    for m in ("pec", "radius", "combined"):
+        row(f"{m}, paper plan, --guard-risk all", m, guard_risk="all")
     row("tracker, reflector (20, -10, 60) mm unknown", "tracker", world={"tracker_tool_mm": REFLECTOR_MM},
         tracker=True)
     row("combined, planned, R 5 um off, PSD1 0.05 mm off axis", "combined", plan=planned,

@@ -74,6 +74,32 @@ def test_the_components_are_the_estimate_in_posterior_sd_along_registered_error_
     assert tight.whole == g.none and np.allclose(tight.applied, delta, atol=1e-15)
 
 
+def test_with_guard_risk_all_the_doubt_of_the_parameters_it_does_not_move_counts():
+    """risk="all": a component's risk includes the registered error that the parameters outside ``weighed`` may
+    carry (those only the prior determines), through the registered error's coupling: with no doubt
+    there (their posterior rows zero) the least is withheld; the larger their doubt, the more of the
+    same estimate is withheld."""
+    q, k, post, delta = _random_case(5)
+    weighed = np.arange(0, k, 2)
+    unseen = np.setdiff1d(np.arange(k), weighed)
+    alone = post.copy()
+    alone[unseen, :] = 0.0
+    alone[:, unseen] = 0.0
+    base = confident_correction(NOMINAL, delta, alone, weighed, q, 1.0, "all")
+    shares = []
+    for scale in (1.0, 30.0, 1000.0):
+        doubt = alone.copy()
+        doubt[np.ix_(unseen, unseen)] = post[np.ix_(unseen, unseen)] * scale
+        g = confident_correction(NOMINAL, delta, doubt, weighed, q, 1.0, "all")
+        # the default counts the weighed parameters' doubt only: the unseen block changes nothing
+        default = confident_correction(NOMINAL, delta, doubt, weighed, q, 1.0)
+        np.testing.assert_array_equal(default.applied, confident_correction(NOMINAL, delta, alone, weighed, q, 1.0).applied)
+        shares.append(float(np.linalg.norm(g.withheld)))
+        assert g.whole <= base.whole and g.none >= base.none
+    assert np.linalg.norm(base.withheld) <= shares[0] <= shares[1] <= shares[2]
+    assert shares[2] > shares[0]
+
+
 @pytest.fixture(scope="module")
 def weak():
     """The paper's plan on a random robot: a session that can hardly correct the robot."""
@@ -177,3 +203,26 @@ def test_the_result_does_not_depend_on_the_basis_of_combinations_the_error_does_
     b = confident_correction(NOMINAL, delta, post, weighed[::-1].copy(), q, 1.0)
     np.testing.assert_allclose(a.applied, b.applied, atol=1e-9)
     assert (a.whole, a.partly, a.none) == (b.whole, b.partly, b.none)
+
+
+def test_guard_risk_flag_is_recorded_and_withholds_at_least_as_much(tmp_path, capsys):
+    """calibrate --guard-risk all on the paper's plan: recorded under guard.risk, and it withholds
+    at least what the default withholds; a value that is no choice is refused with exit 2."""
+    import json
+
+    from perigon.cli import main
+
+    folder = tmp_path / "s"
+    assert main(["simulate", "--out", str(folder), "--errors", "random", "--seed", "311"]) == 0
+    capsys.readouterr()
+    docs = {}
+    for risk in ("estimated", "all"):
+        assert main(["calibrate", str(folder), "--method", "pec", "--guard-risk", risk,
+                     "--out", str(tmp_path / f"{risk}.toml"), "--json"]) == 0
+        docs[risk] = json.loads(capsys.readouterr().out)["guard"]
+        assert docs[risk]["risk"] == risk and docs[risk]["guarded"]
+    assert load_robot(tmp_path / "all.toml").calibration["guard"]["risk"] == "all"
+    assert docs["all"]["applied_whole"] <= docs["estimated"]["applied_whole"]
+    assert docs["all"]["withheld"] + docs["all"]["applied_in_part"] >= docs["estimated"]["withheld"]
+    assert main(["calibrate", str(folder), "--method", "pec", "--guard-risk", "some", "--out", str(tmp_path / "x.toml")]) == 2
+    assert "--guard-risk" in capsys.readouterr().err

@@ -33,7 +33,7 @@ from .calibration import Calibration, apply_guard, calibrated_model, finish, nom
 from .constraints.base import ROBOT, Method
 from .constraints.radius import RADIUS
 from .errors import InputError
-from .guard import DEFAULT_SIGMA as GUARD_SIGMA
+from .guard import DEFAULT_RISK as GUARD_RISK, DEFAULT_SIGMA as GUARD_SIGMA, RISKS as GUARD_RISKS
 from .identify import (DEFAULT_THRESHOLD, F_SCALE, LOSSES, Problem, default_candidates, parse_params, prior_vector,
                        resolve_prior, select_nuisance, select_parameters, solve)
 from .registry import REGISTRY, method_named
@@ -77,7 +77,7 @@ def build_constraints(method: str, session: Session, **options) -> list:
 def calibrate(session: Session, method: str, *, params: str = "auto", loss: str | None = None,
               threshold: float = DEFAULT_THRESHOLD, prior: str | None = "default",
               workspace: tuple[np.ndarray, str] | None = None, summary: bool = True,
-              guard: float = GUARD_SIGMA, **options) -> Calibration:
+              guard: float = GUARD_SIGMA, guard_risk: str = GUARD_RISK, **options) -> Calibration:
     """Identify the robot's parameters from a session with one method (module docstring).
 
     ``prior``: "default" (the robot file's [prior] over perigon's defaults), "none" (hard selection:
@@ -90,11 +90,15 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     error after base and TCP fit above `calibration.GUARD_FROM` of before), apply of each combination
     of the parameters the data determine only as much as keeps its expected gain ``guard`` standard
     deviations of its risk (`perigon.guard`: whole at 2 guard sd and more, in part between 1 and 2,
-    nothing below; 0 applies the whole posterior mean).
+    nothing below; 0 applies the whole posterior mean). ``guard_risk``: what a component's risk
+    counts, "estimated" (the doubt of the parameters the data determine) or "all" (also that of those
+    only the prior determines: more is withheld; `perigon.guard`).
     ``options``: the method's own (perigon.registry; ``fixed``: blocks held)."""
     spec = method_named(method)
     if not (isinstance(guard, (int, float)) and math.isfinite(guard) and guard >= 0):
         raise InputError(f"--guard: give a finite number of standard deviations >= 0 (0: no guard), got {guard!r}")
+    if guard_risk not in GUARD_RISKS:
+        raise InputError(f"--guard-risk: choose one of {', '.join(GUARD_RISKS)}, got {guard_risk!r}")
     loss = loss or spec.loss
     if loss not in LOSSES:
         raise InputError(f"unknown loss {loss!r}; choose {', '.join(LOSSES)}")
@@ -134,7 +138,7 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
     # 4. apply only what the data confirm (with a prior; --prior none keeps its hard selection)
     whitened = solution.residual_rms_whitened
     if prior_obj is not None:
-        apply_guard(cal, guard, workspace)
+        apply_guard(cal, guard, workspace, guard_risk)
         if cal.withheld is not None:
             r, _ = problem.evaluate(solution.x, jacobian=False)
             whitened = float(np.sqrt(np.mean(r ** 2)))

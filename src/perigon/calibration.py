@@ -451,7 +451,8 @@ def finish(cal: Calibration, workspace: tuple[np.ndarray, str] | None = None, *,
 GUARD_FROM = 0.3
 
 
-def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str] | None = None) -> None:
+def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str] | None = None,
+                risk: str = "estimated") -> None:
     """Apply only the part of the estimate the data confirm (`perigon.guard`: of every combination of
     the parameters the data determine, as much as keeps its expected gain ``sigma`` standard
     deviations of its risk, weighed by the registered error over the prediction workspace) to the
@@ -459,7 +460,8 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     accuracy includes it) and is reported under ``extra["guard"]`` and in a note; the nuisance is
     fitted again to the robot as applied (`identify.refit`). A session whose
     predicted model error after base and TCP fit is below ``GUARD_FROM`` of the error before is left
-    as estimated: it determines every combination the error weighs."""
+    as estimated: it determines every combination the error weighs. ``risk``: what a component's
+    risk counts (`perigon.guard.RISKS`)."""
     from .guard import confident_correction
 
     if cal.problem is None or cal.prior is None:
@@ -475,7 +477,7 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     gram = _projected_jacobians(nominal, q)["registered_tool_gram"]
     before, after = float(np.sum(gram * prior)), float(np.sum(gram * post))
     ratio = math.sqrt(max(after, 0.0) / before) if before > 0 else 0.0
-    cal.extra["guard"] = {"sigma": float(sigma), "predicted_ratio": _clean(ratio), "guarded": False,
+    cal.extra["guard"] = {"sigma": float(sigma), "risk": risk, "predicted_ratio": _clean(ratio), "guarded": False,
                           "workspace": where}
     if sigma <= 0 or ratio < GUARD_FROM:
         return
@@ -483,7 +485,7 @@ def apply_guard(cal: Calibration, sigma: float, workspace: tuple[np.ndarray, str
     det = cal.determination()
     names = nominal.param_names()
     weighed = np.array([k for k in cal.estimated_robot() if det.get(names[k]) != "prior"], dtype=int)
-    g = confident_correction(nominal, cal.model.vector() - base, post, weighed, q, sigma)
+    g = confident_correction(nominal, cal.model.vector() - base, post, weighed, q, sigma, risk)
     o = cal.problem.offsets[ROBOT]
     cal.solution.x[o:o + base.size] = base + g.applied
     cal.withheld = g.withheld if g.partly + g.none else None

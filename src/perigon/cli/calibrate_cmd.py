@@ -5,7 +5,7 @@ import click
 
 from ._links import urdf_link_options
 
-from ..guard import DEFAULT_SIGMA as GUARD_SIGMA
+from ..guard import DEFAULT_RISK as GUARD_RISK, DEFAULT_SIGMA as GUARD_SIGMA, RISKS as GUARD_RISKS
 from ..registry import REGISTRY, all_options
 
 
@@ -80,6 +80,10 @@ def _method_values(raw: dict) -> dict:
                    "much as keeps its expected gain at least SIGMA standard deviations of its risk (weighed by the "
                    "registered error over the workspace; see perigon.guard); 0 applies the whole estimate. Needs a "
                    "prior (with --prior none nothing is estimated loosely).")
+@click.option("--guard-risk", "guard_risk", type=click.Choice(GUARD_RISKS), default=GUARD_RISK, show_default=True,
+              help="What the guard counts in a correction's risk: estimated (the doubt of the parameters the data "
+                   "determine) or all (also that of those only the prior determines, which the registered error "
+                   "couples to them: on the paper's plan fewer robots made worse, less of the mean gain).")
 @click.option("--workspace", "workspace", default=None, type=click.Path(dir_okay=False),
               help="Tracker-format CSV whose joint columns span the workspace over which the accuracy is "
                    "predicted and the guard weighs its corrections (default: the tracker file of the calibration, "
@@ -91,8 +95,8 @@ def _method_values(raw: dict) -> dict:
                                             "(never one of the inputs).")
 @_with_method_options
 @urdf_link_options
-def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, guard, workspace, report_dir, as_json,
-              force, **method_raw) -> None:
+def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, guard, guard_risk, workspace, report_dir,
+              as_json, force, **method_raw) -> None:
     from pathlib import Path
 
     from ..calibrate import calibrate as run, method_options
@@ -123,13 +127,13 @@ def calibrate(data, method, out, params, robot, loss, threshold, fix, prior, gua
         work = (read_tracker(workspace, session.nominal.n_joints).q, f"the configurations of {workspace}")
     cal = run(session, method, params=params, loss=loss,
               threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work,
-              guard=guard, **options)
+              guard=guard, guard_risk=guard_risk, **options)
     if method == "tracker" and cal.extra.get("model_groups"):
         from ..modelgroups import add_baseline
 
         add_baseline(cal, options, params=params, loss=loss,
                      threshold=DEFAULT_THRESHOLD if threshold is None else threshold, prior=prior, workspace=work,
-                     guard=guard)
+                     guard=guard, guard_risk=guard_risk)
     verdict = record_for_report(cal, inputs)
     cal.model.save(out)
     doc = cal.report()
