@@ -91,6 +91,7 @@ def calibrate_session(session, method: str, **options):
     """Identify the robot's parameters (`perigon.calibration.Calibration`: ``.model`` is the calibrated
     `RobotModel`, ``.report()`` the `calibrate --json` document). ``options`` as the flags:
     ``params``, ``prior``, ``guard`` (posterior sd, `perigon.guard`; 0: the whole estimate),
+    ``guard_risk`` ("estimated" or "all"),
     ``loss`` and the method's own (e.g. ``tool=(x, y, z)`` mm,
     ``model="compliance"`` for the tracker). ``session``: from `load_session`, or a
     `perigon.sim.run.Simulation` (its PSD measurements and tracker calibration points)."""
