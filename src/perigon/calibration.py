@@ -259,7 +259,8 @@ class Calibration:
                 out[label] = doc
             else:
                 out.update(doc)
-        out.update({"interval_probability": INTERVAL_PROBABILITY, "noise_floor_mm": _clean(floor), "unexplained_mm": _clean(unexplained), "workspace": where,
+        out.update({"interval_probability": INTERVAL_PROBABILITY, "noise_floor_mm": _clean(floor),
+                    "unexplained_mm": _clean(unexplained), "workspace": where,
                     "points": int(q.shape[0]), "prior": (self.prior or Prior()).describe()})
         return out
 

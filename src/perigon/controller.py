@@ -139,9 +139,8 @@ def move_along_beam(nominal: RobotModel, rig: Rig, q1: np.ndarray, moves: np.nda
     beam = t_nom[:, :3, :3] @ laser_direction_local(rig.laser_tilt)
     tgt = t_nom.copy()
     tgt[:, :3, 3] -= moves[:, None] * beam
-    if skip is None or not np.any(skip):
-        return nominal.ik(tgt, q1, seed=seed, restarts=6)
-    return nominal.ik(tgt, q1, seed=seed, restarts=6, skip=skip)
+    # skip only where given (a URDF-born model's ik takes it as well)
+    return nominal.ik(tgt, q1, seed=seed, restarts=6, **({} if skip is None else {"skip": skip}))
 
 
 def target_labels(plan: Plan) -> list[str]:

@@ -76,6 +76,8 @@ def confident_correction(nominal: RobotModel, delta: np.ndarray, posterior: np.n
     everything; ``risk``: "estimated" counts in a component's risk the doubt of the weighed
     parameters (r_i = d_i, module docstring), "all" that of every parameter (r_i >= d_i: more is
     withheld)."""
+    if risk not in RISKS:
+        raise ValueError(f"unknown guard risk {risk!r}; choose one of {', '.join(RISKS)}")
     delta = np.asarray(delta, dtype=float)
     weighed = np.asarray(weighed, dtype=int)
     if sigma <= 0 or weighed.size == 0:
@@ -93,12 +95,10 @@ def confident_correction(nominal: RobotModel, delta: np.ndarray, posterior: np.n
     # gain and no risk, and their axes are any basis of that null space: applied as estimated, and
     # not counted, so that the result does not depend on the basis LAPACK picks
     weighs = weight > max(float(weight.max()), 0.0) * 1e-12
-    # each component's risk r_i with the doubt of every parameter (G C G over all of them), against
-    # d_i, the risk the data-determined parameters alone would give
-    if risk not in RISKS:
-        raise ValueError(f"unknown guard risk {risk!r}; choose one of {', '.join(RISKS)}")
     stretch = np.ones_like(weight)
     if risk == "all":
+        # each component's risk r_i with the doubt of every parameter (G C G over all of them),
+        # against d_i, the risk the data-determined parameters alone give
         coupled = (full @ posterior @ full)[np.ix_(weighed, weighed)]
         r = np.sqrt(np.maximum(np.einsum("pi,pq,qi->i", dirs, coupled, dirs), 0.0))
         stretch = np.where(weighs, np.maximum(r / np.where(weighs, weight, 1.0), 1.0), 1.0)
