@@ -261,3 +261,31 @@ def test_plan_sets_are_honoured_for_plan_objects_without_placements():
     plan = Plan("x", paper_plan(2).sets)
     q, ok = nominal_joints(NOMINAL, RIG, plan)
     assert q.shape == (2, 5, 2, 6) and ok.all()
+
+
+def test_the_plans_interval_is_the_spread_of_one_robots_predicted_error():
+    """Objective.predicted_interval_mm: the 5th and 95th percentiles of sqrt(z^T W z) for z drawn from
+    the posterior (M + P)^-1 (checked against 200 000 draws of z itself); the expected RMS,
+    `predicted_mm`, lies inside; and the paper's plan, which rests on fewer directions, has the wider
+    interval relative to its expected figure."""
+    import numpy as np
+
+    from perigon.planning import Objective
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(8, 8))
+    marginal = a @ a.T * 4.0
+    b = rng.normal(size=(8, 8))
+    w = b @ b.T * 1e-4
+    obj = Objective("I", np.arange(8), np.full(8, 0.5), w)
+    lo, hi = obj.predicted_interval_mm(marginal)
+    cov = np.linalg.inv(marginal + np.diag(np.full(8, 0.5)))
+    z = rng.multivariate_normal(np.zeros(8), cov, size=200_000)
+    brute = np.quantile(np.sqrt(np.einsum("ki,ij,kj->k", z, w, z)), (0.05, 0.95))
+    np.testing.assert_allclose((lo, hi), brute, rtol=0.02)
+    assert lo < obj.predicted_mm(marginal) < hi
+    plan = shipped_plan(NOMINAL, RIG, 10)
+    _, _, mine, (mlo, mhi) = plan_index(NOMINAL, RIG, plan, "I", detail=True)
+    _, _, paper, (plo, phi) = plan_index(NOMINAL, RIG, paper_plan(10, alternate_wrist=True), "I", detail=True)
+    assert mlo < mine < mhi and plo < paper < phi
+    assert phi / plo > mhi / mlo

@@ -283,6 +283,16 @@ class Objective:
         post = marginal + np.diag(self.prior_precision)
         return float(math.sqrt(max(np.trace(np.linalg.solve(post, self.workspace)), 0.0)))
 
+    def predicted_interval_mm(self, marginal: np.ndarray) -> tuple[float, float]:
+        """I only: the 90 % interval [mm] of one robot's model error after base and TCP fit (the
+        expectation of which is `predicted_mm`; `predict.weights_interval`)."""
+        from .predict import weights_interval
+
+        cov = np.linalg.inv(marginal + np.diag(self.prior_precision))
+        w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+        root = v * np.sqrt(np.clip(w, 0.0, None))
+        return weights_interval(np.linalg.eigvalsh(root.T @ self.workspace @ root))
+
 
 def visible_robot_columns(nominal: RobotModel, info: SetInformation, total: np.ndarray) -> np.ndarray:
     """Candidate robot parameters that a rich pool of beam measurements identifies at all
@@ -379,6 +389,8 @@ class PlanResult:
     paper_seen: int = 0
     predicted_mm: float | None = None          # I: predicted RMS error after base and TCP fit [mm]
     paper_predicted_mm: float | None = None
+    predicted_interval_mm: tuple[float, float] | None = None        # I: one robot's, 90 % [mm]
+    paper_predicted_interval_mm: tuple[float, float] | None = None
     paper_note: str = ""
 
 
@@ -446,6 +458,7 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
                                        for k, t in enumerate(pool2[i].targets)))
                  for i in chosen)
     predicted = objective.predicted_mm(marg_final) if index == "I" else None
+    interval = objective.predicted_interval_mm(marg_final) if index == "I" else None
     what = (f"predicted RMS error after base and TCP fit {predicted:.4f} mm (prior {(prior or Prior()).describe()})"
             if predicted is not None else f"over {len(names)} robot parameters")
     plan = Plan(name=f"perigon plan: {len(sets)} sets, {len(used2)} table placements, beam tilt up to "
@@ -454,16 +467,17 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
                 notes=f"{index} = {value:.6g}, {what}; nuisance unknowns marginalised; laser mounting "
                       f"{'free' if laser_free else 'fixed'}; seed {seed}")
     say("judging the paper's plan with the same index")
-    paper_value, paper_seen, paper_pred, note = None, 0, None, ""
+    paper_value, paper_seen, paper_pred, paper_interval, note = None, 0, None, None, ""
     try:
-        paper_value, paper_seen, paper_pred = plan_index(nominal, rig, paper_plan(n_sets, alternate_wrist=nominal.n_joints == 6), index, laser_free=laser_free,
+        paper_value, paper_seen, paper_pred, paper_interval = plan_index(nominal, rig, paper_plan(n_sets, alternate_wrist=nominal.n_joints == 6), index, laser_free=laser_free,
                                                          prior=prior, objective_names=names, detail=True)
     except ValueError as exc:
         note = f"the paper's plan could not be judged on this rig: {exc}"
     seen = seen_directions(marg_final)
     return PlanResult(plan=plan, index=index, value=value, paper_value=paper_value, columns=names,
                       placements_used=len(used2), seen=seen, paper_seen=paper_seen, predicted_mm=predicted,
-                      paper_predicted_mm=paper_pred, paper_note=note)
+                      paper_predicted_mm=paper_pred, predicted_interval_mm=interval,
+                      paper_predicted_interval_mm=paper_interval, paper_note=note)
 
 
 @blas.one_thread
@@ -472,7 +486,8 @@ def plan_index(nominal: RobotModel, rig: Rig, plan: Plan, index: str = DEFAULT_I
                detail: bool = False):
     """The index of a given plan, on the joints the acquisition commands. ``objective_names``: the
     robot columns (default: for I every candidate, for O1/O5 what this plan can see). With
-    ``detail``: (value, directions seen, predicted mm or None)."""
+    ``detail``: (value, directions seen, predicted mm, its 90 % interval (mm, mm)), the last two None
+    but for index I."""
     rig = plan.apply_to(rig)
     q, ok = nominal_joints(nominal, rig, plan, seed=seed, strict=False)
     if not ok.all():
@@ -490,7 +505,9 @@ def plan_index(nominal: RobotModel, rig: Rig, plan: Plan, index: str = DEFAULT_I
     value = objective.value(marg)
     if not detail:
         return value
-    return value, seen_directions(marg), objective.predicted_mm(marg) if index == "I" else None
+    if index != "I":
+        return value, seen_directions(marg), None, None
+    return value, seen_directions(marg), objective.predicted_mm(marg), objective.predicted_interval_mm(marg)
 
 
 #: plans shipped with perigon (package ``perigon.plans``): what `plan_poses` with its defaults and

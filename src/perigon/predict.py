@@ -235,6 +235,28 @@ def _floor_draws(points: int, fitted: int) -> np.ndarray:
     return hit
 
 
+def _percentiles(values: np.ndarray) -> tuple[float, float]:
+    """The (1 - p)/2 and (1 + p)/2 quantiles of `INTERVAL_DRAWS` values, p = `INTERVAL_PROBABILITY`
+    (np.quantile's default "linear" rule, found by a partition)."""
+    tail = (1.0 - INTERVAL_PROBABILITY) / 2.0
+    h = (values.size - 1) * np.array([tail, 1.0 - tail])
+    below = np.floor(h).astype(int)
+    above = np.minimum(below + 1, values.size - 1)
+    part = np.partition(values, np.unique(np.concatenate((below, above))))
+    lo, hi = part[below] + (h - below) * (part[above] - part[below])
+    return float(lo), float(hi)
+
+
+def weights_interval(weights: np.ndarray) -> tuple[float, float]:
+    """The `INTERVAL_PROBABILITY` interval [mm] of sqrt(sum_k w_k y_k^2), y standard normal: one
+    robot's RMS error whose mean square has the eigen-weights ``weights`` [mm^2] (no bias, no floor;
+    the planner's prediction, `planning.Objective`)."""
+    w = np.clip(np.asarray(weights, dtype=float), 0.0, None)
+    _, y2 = _standard_draws(w.size)
+    lo, hi = _percentiles(y2 @ w)
+    return float(np.sqrt(lo)), float(np.sqrt(hi))
+
+
 def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
            floor_mm=0.0, frames=("registered", "registered_tool")):
     """Per validation frame, the interval that holds one robot's RMS position error [mm] with
@@ -243,18 +265,12 @@ def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.nd
     floor, from the same draws."""
     floors = [floor_mm] if np.ndim(floor_mm) == 0 else list(floor_mm)
     root = _root(covariance)
-    tail = (1.0 - INTERVAL_PROBABILITY) / 2.0
-    # the order statistics np.quantile interpolates between (its default, "linear"), found by a partition
-    h = (INTERVAL_DRAWS - 1) * np.array([tail, 1.0 - tail])
-    below = np.floor(h).astype(int)
-    ranks = np.unique(np.concatenate((below, np.minimum(below + 1, INTERVAL_DRAWS - 1))))
     out = [{} for _ in floors]
     for frame in frames:
         ms, directions = _model_draws(model, root, q, bias, frame)
         chi = _floor_draws(q.shape[0], _FITTED[frame])
         for k, f in enumerate(floors):
-            part = np.partition(ms + f * f * chi, ranks)
-            lo, hi = (part[below] + (h - below) * (part[np.minimum(below + 1, INTERVAL_DRAWS - 1)] - part[below]))
+            lo, hi = _percentiles(ms + f * f * chi)
             out[k][frame] = Spread(float(np.sqrt(lo)), float(np.sqrt(hi)), directions)
     return out[0] if np.ndim(floor_mm) == 0 else out
 

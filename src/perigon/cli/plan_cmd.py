@@ -74,6 +74,13 @@ def plan(robot, rig_path, out, sets, placements, max_tilt_deg, index, candidates
     click.echo(format_table(headers, rows, floatfmt="{:.4g}"))
     if res.paper_value is None:
         click.echo(f"comparison unavailable: {res.paper_note}")
+    if pred and res.predicted_interval_mm is not None:
+        lo, hi = res.predicted_interval_mm
+        line = f"one robot's model error after base+TCP fit, 90 % interval (mm): this plan {lo:.4f} to {hi:.4f}"
+        if res.paper_predicted_interval_mm is not None:
+            plo, phi = res.paper_predicted_interval_mm
+            line += f"; paper's plan {plo:.4f} to {phi:.4f}"
+        click.echo(line)
     click.echo("directions seen: robot-parameter directions whose signal exceeds the noise (singular value > 1)")
     for k, p in enumerate(res.plan.placements):
         click.echo(f"placement {k + 1}: table centre ({', '.join(f'{v:.1f}' for v in p.center)}) mm, axis "
