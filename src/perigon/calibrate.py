@@ -158,8 +158,8 @@ def held_tolerances(problem: Problem, session: Session, free: np.ndarray) -> tup
     sd = float(getattr(session.rig, "radius_sd_mm", 0.0) or 0.0) if session.rig is not None else 0.0
     if sd <= 0:
         return ()
-    return tuple((problem.offsets[problem.display[id(b)]], sd) for b in problem.blocks[1:]
-                 if b.name == RADIUS and not free[problem.offsets[problem.display[id(b)]]])
+    columns = [problem.offsets[problem.name_of(b)] for b in problem.blocks[1:] if b.name == RADIUS]
+    return tuple((c, sd) for c in columns if not free[c])
 
 
 def _residual_rms(problem: Problem, x: np.ndarray, whitened: float) -> tuple[float, str]:

@@ -234,7 +234,7 @@ class Calibration:
         robot's RMS with interval_probability (0.9), and after_tool_directions says on how many
         independent directions the error rests (1-3: one robot's figure can be half or twice the
         expected one; `predict.spread`)."""
-        from .predict import INTERVAL_PROBABILITY, from_mean_squares, mean_squares, noise_floor_mm, spread
+        from .predict import INTERVAL_PROBABILITY, from_mean_squares, mean_squares, noise_floor_mm, spreads
 
         nominal = self.session.nominal
         q, where = self.workspace(q, where)
@@ -245,8 +245,7 @@ class Calibration:
         # the part of the estimate the guard withheld is an error the model keeps, known in size
         before_sq, after_sq = mean_squares(nominal, prior, q), mean_squares(self.model, post, q, self.withheld)
         floors = (math.hypot(floor, unexplained), 0.0)
-        spreads = spread(self.model, post, q, self.withheld, floors)
-        for label, extra, within in zip(("", "model_only"), floors, spreads):
+        for label, extra, within in zip(("", "model_only"), floors, spreads(self.model, post, q, self.withheld, floors)):
             before, after = from_mean_squares(before_sq, extra), from_mean_squares(after_sq, extra)
             reg, tool = within["registered"], within["registered_tool"]
             doc = {"before_mm": _clean(before.registered_mm), "after_mm": _clean(after.registered_mm),

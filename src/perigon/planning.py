@@ -286,11 +286,10 @@ class Objective:
     def predicted_interval_mm(self, marginal: np.ndarray) -> tuple[float, float]:
         """I only: the 90 % interval [mm] of one robot's model error after base and TCP fit (the
         expectation of which is `predicted_mm`; `predict.weights_interval`)."""
-        from .predict import weights_interval
+        from .predict import covariance_root, weights_interval
 
         cov = np.linalg.inv(marginal + np.diag(self.prior_precision))
-        w, v = np.linalg.eigh(0.5 * (cov + cov.T))
-        root = v * np.sqrt(np.clip(w, 0.0, None))
+        root = covariance_root(0.5 * (cov + cov.T))
         return weights_interval(np.linalg.eigvalsh(root.T @ self.workspace @ root))
 
 

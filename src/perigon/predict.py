@@ -177,7 +177,7 @@ def rms_draws(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np
     +-6 % and sits 3 % below floor (the mean figures, `from_mean_squares`, add floor itself): that
     matters where the floor is most of the error, as on a planned session. The standard draws are
     made once per size and kept (the same numbers for every call)."""
-    ms, _ = _model_draws(model, _root(covariance), q, bias, frame)
+    ms, _ = _model_draws(model, covariance_root(covariance), q, bias, frame)
     return np.sqrt(ms + floor_mm ** 2 * _floor_draws(q.shape[0], _FITTED[frame]))
 
 
@@ -185,9 +185,8 @@ def rms_draws(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np
 _FITTED = {"absolute": 0, "registered": 6, "registered_tool": 9}
 
 
-def _root(covariance: np.ndarray) -> np.ndarray:
-    """L with L L^T = covariance (symmetric square root's factor from the eigenpairs; rank-deficient
-    covariances allowed)."""
+def covariance_root(covariance: np.ndarray) -> np.ndarray:
+    """L with L L^T = covariance (symmetric; its eigenpairs, so rank-deficient covariances are allowed)."""
     w, v = np.linalg.eigh(covariance)
     return v * np.sqrt(np.clip(w, 0.0, None))
 
@@ -258,13 +257,18 @@ def weights_interval(weights: np.ndarray) -> tuple[float, float]:
 
 
 def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None = None,
-           floor_mm=0.0, frames=("registered", "registered_tool")):
+           floor_mm: float = 0.0, frames=("registered", "registered_tool")) -> dict[str, Spread]:
     """Per validation frame, the interval that holds one robot's RMS position error [mm] with
     `INTERVAL_PROBABILITY` (the percentiles of `rms_draws`) and the number of independent
-    directions the error rests on: {frame: Spread}; with a sequence ``floor_mm``, one such dict per
-    floor, from the same draws."""
-    floors = [floor_mm] if np.ndim(floor_mm) == 0 else list(floor_mm)
-    root = _root(covariance)
+    directions the error rests on."""
+    return spreads(model, covariance, q, bias, (floor_mm,), frames)[0]
+
+
+def spreads(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.ndarray | None,
+            floors_mm, frames=("registered", "registered_tool")) -> list[dict[str, Spread]]:
+    """`spread` for each of several floors [mm], from the same draws (one {frame: Spread} per floor)."""
+    floors = list(floors_mm)
+    root = covariance_root(covariance)
     out = [{} for _ in floors]
     for frame in frames:
         ms, directions = _model_draws(model, root, q, bias, frame)
@@ -272,7 +276,7 @@ def spread(model: RobotModel, covariance: np.ndarray, q: np.ndarray, bias: np.nd
         for k, f in enumerate(floors):
             lo, hi = _percentiles(ms + f * f * chi)
             out[k][frame] = Spread(float(np.sqrt(lo)), float(np.sqrt(hi)), directions)
-    return out[0] if np.ndim(floor_mm) == 0 else out
+    return out
 
 
 def from_mean_squares(mean_sq: tuple[float, float, float], floor_mm: float = 0.0) -> Prediction:
