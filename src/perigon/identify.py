@@ -677,6 +677,7 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         return rz / s[None, :], rr
 
     n_iter = 0
+    last_pass = None        # (z, data factor, residuals, sigma_hat^2) of the last rescale pass
     if idx.size == 0:
         r, _ = problem.evaluate(x_start, jacobian=False)
         z = np.zeros(0)
@@ -701,14 +702,19 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
             rf, rr = data_factor(z, robust=True)
             precision = np.zeros(idx.size)
             precision[pri] = 1.0 / psd[pri] ** 2
-            _, sigma2 = _covariance(rf, precision, rr, problem.m)
+            sigma2 = _noise_scale(rf, precision, rr, problem.m)
+            # without a robust loss the data factor and scale at the final z are these ones again
+            last_pass = (z.tobytes(), rf, rr, sigma2) if loss == "linear" else None
             new = max(1.0, math.sqrt(sigma2))
             if abs(new - weight[0]) <= 0.01 * weight[0]:
                 break
             weight[0] = new
     x = full(z)
-    if idx.size:
+    if last_pass is not None and last_pass[0] == z.tobytes():
+        rf, r = last_pass[1], last_pass[2]
+    elif idx.size:
         rf, r = data_factor(z, robust=False)
+        last_pass = None
     else:
         r, _ = problem.evaluate(x, jacobian=False)
     precision = np.zeros(idx.size)
@@ -718,7 +724,11 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
     corr = np.zeros((idx.size, idx.size))
     sigma2 = float(r @ r) / max(problem.m - idx.size, 1)
     if idx.size:
-        cov, sigma2 = _covariance(rf, precision, r, problem.m)
+        if last_pass is not None:
+            sigma2 = last_pass[3]
+            cov = _posterior_covariance(rf, precision, sigma2)
+        else:
+            cov, sigma2 = _covariance(rf, precision, r, problem.m)
         cov = cov + _considered(problem, x, idx, cov, sigma2, consider, loss, f_scale)
         d = np.sqrt(np.maximum(np.diag(cov), 0.0))
         std[idx] = d
@@ -812,21 +822,30 @@ def _covariance(jf: np.ndarray, precision: np.ndarray, r: np.ndarray, m: int) ->
 
     jf: whitened data Jacobian (m, p) in natural units, or its triangular factor R (J = Q R: the
     same J^T J, the same result); ``m`` the number of data rows; precision: (p,) prior precision 1/sd^2 (0
-    where there is no prior); r: whitened data residuals. sigma_hat^2 = |r|^2 / (m - p_eff), with
-    p_eff = trace(J^T J (J^T J + P)^-1) the number of columns the data (not the prior) determine;
-    covariance = (J^T J / sigma_hat^2 + P)^-1, through an SVD of the stacked square-root system so
-    that an exactly unseen direction without a prior gets no variance instead of an overflow."""
-    p = jf.shape[1]
+    where there is no prior); r: whitened data residuals. sigma_hat^2 from `_noise_scale`;
+    covariance from `_posterior_covariance`."""
+    sigma2 = _noise_scale(jf, precision, r, m)
+    return _posterior_covariance(jf, precision, sigma2), sigma2
+
+
+def _noise_scale(jf: np.ndarray, precision: np.ndarray, r: np.ndarray, m: int) -> float:
+    """sigma_hat^2 = |r|^2 / (m - p_eff), with p_eff = trace(J^T J (J^T J + P)^-1) the number of
+    columns the data (not the prior) determine (arguments as `_covariance`)."""
     if np.any(precision > 0):
         # effective parameters, with the declared noise (sigma_hat = 1)
         u, sv, _ = np.linalg.svd(np.vstack((jf, np.diag(np.sqrt(precision)))), full_matrices=False)
         p_eff = float(np.sum(u[:jf.shape[0]] ** 2))
     else:
-        p_eff = float(p)
+        p_eff = float(jf.shape[1])
     dof = max(m - p_eff, 1.0)
-    sigma2 = float(r @ r) / dof
+    return float(r @ r) / dof
+
+
+def _posterior_covariance(jf: np.ndarray, precision: np.ndarray, sigma2: float) -> np.ndarray:
+    """(J^T J / sigma_hat^2 + P)^-1, through an SVD of the stacked square-root system so that an
+    exactly unseen direction without a prior gets no variance instead of an overflow."""
     a = np.vstack((jf / math.sqrt(max(sigma2, 1e-300)), np.diag(np.sqrt(precision))))
     _, sv, vt = np.linalg.svd(a, full_matrices=False)
     tiny = sv < sv.max() * 1e-12 if sv.size else np.zeros(0, bool)
     inv = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, sv) ** 2)
-    return (vt.T * inv) @ vt, sigma2
+    return (vt.T * inv) @ vt
