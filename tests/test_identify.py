@@ -219,6 +219,19 @@ def test_an_evaluation_that_holds_the_robot_gives_the_same_nuisance_columns(nois
     assert not j_held[:, :k].any() and np.abs(j_full[:, :k]).max() > 0
 
 
+@pytest.mark.parametrize("method", ["pec", "radius", "tracker", "combined"])
+def test_whitening_raw_residuals_gives_the_rows_evaluate_gives(noisy, method):
+    """`Problem.whiten_raw` of the raw rows is the whitened evaluation, to the last bit (the
+    calibration's residual figures use it instead of evaluating twice)."""
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints(method, ses), default_candidates(NOMINAL))
+    x = problem.x0 + 0.3 * problem.typical * np.random.default_rng(6).standard_normal(problem.n)
+    raw, _ = problem.evaluate(x, jacobian=False, whiten=False)
+    white, _ = problem.evaluate(x, jacobian=False)
+    assert np.abs(white - raw).max() > 0
+    np.testing.assert_array_equal(problem.whiten_raw(raw), white)
+
+
 def test_parse_params():
     assert parse_params("auto", NOMINAL) == ("auto", None)
     mode, names = parse_params("paper", NOMINAL)

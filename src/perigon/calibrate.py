@@ -136,13 +136,13 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
                       solution=solution, params_mode=params, candidates=candidates, residual_rms=math.nan,
                       residual_unit="", prior=prior_obj, loss=loss)
     # 4. apply only what the data confirm (with a prior; --prior none keeps its hard selection)
-    whitened = solution.residual_rms_whitened
+    whitened, raw = solution.residual_rms_whitened, None
     if prior_obj is not None:
         apply_guard(cal, guard, workspace, guard_risk)
         if cal.withheld is not None:
-            r, _ = problem.evaluate(solution.x, jacobian=False)
-            whitened = float(np.sqrt(np.mean(r ** 2)))
-    cal.residual_rms, cal.residual_unit = _residual_rms(problem, solution.x, whitened)
+            raw, _ = problem.evaluate(solution.x, jacobian=False, whiten=False)
+            whitened = float(np.sqrt(np.mean(problem.whiten_raw(raw) ** 2)))
+    cal.residual_rms, cal.residual_unit = _residual_rms(problem, solution.x, whitened, raw)
     # 5. the report
     if loss != "linear":
         cal.notes.append(f"{loss} loss: rows beyond {F_SCALE:g} sigma are down-weighted")
@@ -162,13 +162,15 @@ def held_tolerances(problem: Problem, session: Session, free: np.ndarray) -> tup
     return tuple((c, sd) for c in columns if not free[c])
 
 
-def _residual_rms(problem: Problem, x: np.ndarray, whitened: float) -> tuple[float, str]:
+def _residual_rms(problem: Problem, x: np.ndarray, whitened: float,
+                  raw: np.ndarray | None = None) -> tuple[float, str]:
     """RMS of the raw residuals in their unit when every constraint has the same one (deg for
-    angles), else of the whitened residuals ("sigma")."""
+    angles), else of the whitened residuals ("sigma"). ``raw``: the raw residuals at x, if known."""
     units = {c.unit for c in problem.constraints}
     if len(units) != 1:
         return whitened, "sigma"
-    raw = np.concatenate(problem.raw_residuals(x))
+    if raw is None:
+        raw = np.concatenate(problem.raw_residuals(x))
     rms = float(np.sqrt(np.mean(raw ** 2)))
     unit = units.pop()
     if unit == "rad":

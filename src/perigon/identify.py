@@ -309,6 +309,15 @@ class Problem:
         r, _ = self.evaluate(x, jacobian=False, whiten=False)
         return [r[s] for s in self.row_slices]
 
+    def whiten_raw(self, raw: np.ndarray) -> np.ndarray:
+        """The whitened residuals (m,) of raw ones (m,) from ``evaluate(x, whiten=False)``: the rows
+        ``evaluate(x)`` gives, without evaluating the constraints a second time."""
+        r = raw.copy()
+        for c, rows in zip(self.constraints, self.row_slices):
+            if hasattr(c, "whiten"):
+                r[rows] = c.whiten(r[rows])
+        return r / self.sigma
+
 
 # ---------------------------------------------------------------------- identifiability
 
