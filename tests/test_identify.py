@@ -232,6 +232,31 @@ def test_whitening_raw_residuals_gives_the_rows_evaluate_gives(noisy, method):
     np.testing.assert_array_equal(problem.whiten_raw(raw), white)
 
 
+def test_the_solver_runs_the_iteration_least_squares_lm_runs():
+    """`_levenberg_marquardt` (MINPACK through leastsq) takes least_squares(method="lm",
+    x_scale=1.0)'s steps exactly: the same point, evaluations, status and words (a scaled
+    Rosenbrock-like problem with residuals of different size)."""
+    from scipy.optimize import least_squares
+
+    from perigon.identify import SOLVER_TOL, _levenberg_marquardt
+
+    def fun(z):
+        return np.array([10.0 * (z[1] - z[0] ** 2), 1.0 - z[0], 0.3 * (z[2] - z[0] * z[1]), 0.01 * z[2] ** 3])
+
+    def jac(z):
+        return np.array([[-20.0 * z[0], 10.0, 0.0], [-1.0, 0.0, 0.0], [-0.3 * z[1], -0.3 * z[0], 0.3],
+                         [0.0, 0.0, 0.03 * z[2] ** 2]])
+
+    for z0, cap in ((np.array([-1.2, 1.0, 0.5]), 200), (np.array([3.0, -2.0, 1.0]), 5)):
+        ref = least_squares(fun, z0, jac=jac, method="lm", xtol=SOLVER_TOL, ftol=SOLVER_TOL, gtol=SOLVER_TOL,
+                            max_nfev=cap, x_scale=1.0)
+        z, status, message, nfev, njev, cost = _levenberg_marquardt(fun, jac, z0, cap)
+        np.testing.assert_array_equal(z, ref.x)
+        assert (status, message, nfev, njev) == (ref.status, ref.message, ref.nfev, ref.njev)
+        assert cost == pytest.approx(ref.cost, rel=1e-12, abs=1e-300)
+    assert status == 0          # the second start runs out of evaluations: said as least_squares says it
+
+
 def test_parse_params():
     assert parse_params("auto", NOMINAL) == ("auto", None)
     mode, names = parse_params("paper", NOMINAL)

@@ -11,10 +11,11 @@
   says why. Nuisance blocks that are free (tracker frame, table indexing, laser mounting, PSD planes)
   are chosen first, so that a robot parameter they can mimic (theta1 vs the tracker frame) is the
   one left out.
-* `solve`: scipy.optimize.least_squares with the analytic Jacobian and variables scaled by their
-  typical errors (mm and radians mixed), Levenberg-Marquardt for the linear loss, trust-region
-  reflective for robust losses; standard deviations from sigma^2 (J^T J)^-1 with sigma^2 estimated
-  from the whitened residual.
+* `solve`: Levenberg-Marquardt (MINPACK's lmder through scipy.optimize.leastsq; least_squares' trust
+  region reflective where the prior and data rows are fewer than the unknowns) with the analytic
+  Jacobian and variables scaled by their typical errors (mm and radians mixed); a robust loss acts
+  on the data rows (`robust_residuals`); standard deviations from sigma^2 (J^T J)^-1 with sigma^2
+  estimated from the whitened residual.
 """
 from __future__ import annotations
 
@@ -698,12 +699,15 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         z = np.zeros(idx.size)
         nfev = 0
         for _ in range(NOISE_RESCALE_PASSES if pri.size else 1):
-            res = least_squares(fun, z, jac=jac, method=method, xtol=SOLVER_TOL, ftol=SOLVER_TOL, gtol=SOLVER_TOL,
-                                max_nfev=max_nfev, x_scale=1.0, **kwargs)
-            z, status, message = res.x, int(res.status), str(res.message)
-            nfev += int(res.nfev)
-            n_iter += int(res.njev) if res.njev is not None else int(res.nfev)
-            cost = float(res.cost)
+            if method == "lm":
+                z, status, message, f_ev, j_ev, cost = _levenberg_marquardt(fun, jac, z, max_nfev)
+            else:
+                res = least_squares(fun, z, jac=jac, method=method, xtol=SOLVER_TOL, ftol=SOLVER_TOL,
+                                    gtol=SOLVER_TOL, max_nfev=max_nfev, x_scale=1.0, **kwargs)
+                z, status, message = res.x, int(res.status), str(res.message)
+                f_ev, j_ev, cost = int(res.nfev), res.njev, float(res.cost)
+            nfev += f_ev
+            n_iter += int(j_ev) if j_ev is not None else f_ev
             if not pri.size:
                 break
             # empirical Bayes: where the data scatter more than the noise model says (sigma_hat > 1),
@@ -750,6 +754,30 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
                     n_evaluations=nfev, converged=converged, status=status, message=message,
                     residual_rms_whitened=float(np.sqrt(np.mean(r ** 2))), sigma_hat=math.sqrt(sigma2), cost=cost,
                     prior_sd=full_prior)
+
+
+#: MINPACK's termination codes (info) -> (status, message) as scipy.optimize.least_squares words them
+_MINPACK_STATUS = {
+    1: (2, "`ftol` termination condition is satisfied."),
+    2: (3, "`xtol` termination condition is satisfied."),
+    3: (4, "Both `ftol` and `xtol` termination conditions are satisfied."),
+    4: (1, "`gtol` termination condition is satisfied."),
+    5: (0, "The maximum number of function evaluations is exceeded."),
+}
+
+
+def _levenberg_marquardt(fun, jac, z0: np.ndarray, max_nfev: int):
+    """MINPACK's lmder (scipy.optimize.leastsq) with unit variable scaling, the iteration
+    ``least_squares(method="lm", x_scale=1.0)`` runs, without its per-call wrapping of every
+    evaluation. Returns (z, status, message, nfev, njev, cost) in least_squares' terms."""
+    from scipy.optimize import leastsq
+
+    z, _, info, message, ier = leastsq(fun, z0, Dfun=jac, full_output=True, ftol=SOLVER_TOL, xtol=SOLVER_TOL,
+                                       gtol=SOLVER_TOL, maxfev=max_nfev, factor=100.0, diag=np.ones(z0.size))
+    status, words = _MINPACK_STATUS.get(int(ier), (-1, f"MINPACK stopped: {message}"))
+    f = info["fvec"]
+    z = np.atleast_1d(np.asarray(z, dtype=float))
+    return z, status, words, int(info["nfev"]), int(info["njev"]), 0.5 * float(f @ f)
 
 
 def _considered(problem: Problem, x: np.ndarray, idx: np.ndarray, cov: np.ndarray, sigma2: float,
