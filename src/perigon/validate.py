@@ -19,6 +19,7 @@ the model's point is p + R tool. Three figures answer three questions:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,8 @@ from .measurements import TrackerPoints
 from .model import RobotModel
 
 FRAMES = ("absolute", "registered", "registered_tool")
+#: Gauss-Newton iterations of the TCP fit at most (it converges in about five)
+TOOL_FIT_ITERATIONS = 50
 
 
 @dataclass(frozen=True)
@@ -50,9 +53,13 @@ def model_points(model: RobotModel, q: np.ndarray, tool_mm=(0.0, 0.0, 0.0)) -> n
     return t[:, :3, 3] + t[:, :3, :3] @ np.asarray(tool_mm, dtype=float)
 
 
-def _distances(measured: np.ndarray, predicted: np.ndarray, registered: bool) -> np.ndarray:
+def _distances(measured: np.ndarray, predicted: np.ndarray, registered: bool,
+               fit: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Distances [mm] between measured and predicted points (N, 3), the measured ones first moved by
+    the best-fit rigid transform where ``registered`` (``fit``: that transform (R, t) where the
+    caller has it already)."""
     if registered:
-        r, t = kabsch(measured, predicted)
+        r, t = kabsch(measured, predicted) if fit is None else fit
         measured = measured @ r.T + t
     return np.linalg.norm(measured - predicted, axis=1)
 
@@ -64,22 +71,27 @@ def position_errors(model: RobotModel, points: TrackerPoints, *, registered: boo
 
 
 def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0),
-                           iterations: int = 50, frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                           iterations: int = TOOL_FIT_ITERATIONS, frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Errors [mm] after fitting the tracker-to-base transform and the point's offset in the flange
     frame together (Gauss-Newton on 9 unknowns from the Kabsch registration at ``tool_mm``), and the
     fitted offset (3,) [mm]. ``frames``: the model's flange frames at ``points.q`` where the caller
-    has them already.
+    has them already."""
+    frames = model.fk(points.q) if frames is None else frames
+    tool = np.asarray(tool_mm, dtype=float)
+    predicted = frames[:, :3, 3] + frames[:, :3, :3] @ tool
+    return _tool_fit(points.xyz, frames, tool, kabsch(points.xyz, predicted), iterations)
+
+
+def _tool_fit(m: np.ndarray, frames: np.ndarray, tool_mm: np.ndarray, start: tuple[np.ndarray, np.ndarray],
+              iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """`tool_registered_errors` from measured points m (N, 3) [mm], the model's flange frames
+    (N, 4, 4), the starting offset (3,) [mm] and the Kabsch registration (R0, b0) at it.
 
     Residual R m_i + b - (p_i + R_i t): small rotation w of the registration (R = exp([w]x) R0),
     translation b, tool t; linear in b and t, so a few iterations converge to 1e-12 mm."""
-    from scipy.spatial.transform import Rotation
-
-    frames = model.fk(points.q) if frames is None else frames
     rot_f, p = frames[:, :3, :3], frames[:, :3, 3]
-    m = points.xyz
-    tool = np.asarray(tool_mm, dtype=float).copy()
-    r0, b = kabsch(m, p + rot_f @ tool)
-    rot = r0
+    tool = tool_mm.copy()
+    rot, b = start
     n = m.shape[0]
     jac = np.zeros((n, 3, 9))
     jac[:, :, 3:6] = np.eye(3)
@@ -92,7 +104,7 @@ def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.
         jac[:, 1, 0], jac[:, 1, 2] = -world[:, 2], world[:, 0]
         jac[:, 2, 0], jac[:, 2, 1] = world[:, 1], -world[:, 0]
         step, *_ = np.linalg.lstsq(jac.reshape(-1, 9), -res, rcond=None)
-        rot = Rotation.from_rotvec(step[:3]).as_matrix() @ rot
+        rot = _rotation_matrix(*step[:3].tolist()) @ rot
         b = b + step[3:6]
         tool = tool + step[6:9]
         if np.abs(step).max() < 1e-13:
@@ -101,15 +113,35 @@ def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.
     return errors, tool
 
 
+def _rotation_matrix(wx: float, wy: float, wz: float) -> np.ndarray:
+    """The rotation (3, 3) of rotation vector (wx, wy, wz) [rad]: scipy's
+    Rotation.from_rotvec(w).as_matrix() written out (the same quaternion and the same operations,
+    hence the same numbers) without its array checks, for one small vector per Gauss-Newton step."""
+    angle = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = 0.5 - a2 / 48 + a2 * a2 / 3840
+    else:
+        scale = math.sin(angle / 2) / angle
+    x, y, z, w = scale * wx, scale * wy, scale * wz, math.cos(angle / 2)
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.array([[x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
+                     [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
+                     [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2]])
+
+
 def model_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0)) -> tuple[dict[str, np.ndarray], list[float]]:
     """One model's errors [mm] at every tracker point in the three frames (``FRAMES``), and the
-    point offset [mm] the TCP fit finds; the model's frames are computed once for all three."""
+    point offset [mm] the TCP fit finds; the model's frames and the base registration (which
+    starts the TCP fit) are computed once for all three."""
     frames = model.fk(points.q)
     tool = np.asarray(tool_mm, dtype=float)
     predicted = frames[:, :3, 3] + frames[:, :3, :3] @ tool
+    fit = kabsch(points.xyz, predicted)
     out = {"absolute": _distances(points.xyz, predicted, False),
-           "registered": _distances(points.xyz, predicted, True)}
-    out["registered_tool"], fitted = tool_registered_errors(model, points, tool, frames=frames)
+           "registered": _distances(points.xyz, predicted, True, fit)}
+    out["registered_tool"], fitted = _tool_fit(points.xyz, frames, tool, fit, TOOL_FIT_ITERATIONS)
     return out, [float(v) for v in fitted]
 
 
