@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from perigon.controller import planned_joints, servo_step
+from perigon.controller import per_station, planned_joints, servo_step
 from perigon.devices.simulated import SimulatedRig, simulated_devices
 from perigon.errors import AcquisitionError
 from perigon.model import load_robot
@@ -64,3 +64,11 @@ def test_an_unreachable_target_is_named_by_set_and_station():
     rig = replace(RIG, placements=(far,))
     with pytest.raises(AcquisitionError, match=r"set 1, station O: the first pose is unreachable for ER3B-C30"):
         planned_joints(NOMINAL, rig, paper_plan(1))
+
+
+def test_per_station_gives_every_target_its_stations_value():
+    placements = np.array([0, 1, 0, 0, 1, 1])
+    stations = np.array([0, 2, 2, 4, 2, 0])
+    got = per_station(placements, stations, lambda pl, st: (pl, STATIONS.index(st), ord(st)))
+    np.testing.assert_array_equal(got, [(pl, st, ord(STATIONS[st])) for pl, st in zip(placements, stations)])
+    assert per_station(np.zeros(0, int), np.zeros(0, int), lambda pl, st: 0).shape == (0,)

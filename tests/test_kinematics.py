@@ -681,6 +681,34 @@ def test_ik_memo_answers_only_what_the_seed_cannot_change(monkeypatch):
     np.testing.assert_array_equal(kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2).q, a.q)
 
 
+def test_ik_memo_keeps_one_pose_answers_by_the_same_rule(monkeypatch):
+    """A single pose (the controller's first pose of a plan, the same in every session) is kept as
+    a batch is: a repeat is the same answer as computing afresh, for any seed where no restart drew,
+    and for the same seed only where one did."""
+    rng = np.random.default_rng([RNG_SEED, 31])
+    params = random_params(rng)
+    limits = np.tile([-3.0, 3.0], (6, 1))
+    q_true = rng.uniform(-1.5, 1.5, (1, 6))
+    target = kin.forward("dh", params, q_true)
+    q0 = q_true + 0.05
+    first = kin.inverse("dh", params, target, q0, limits, seed=1)
+    with monkeypatch.context() as m:
+        m.setattr(kin, "IK_MEMO_MAX_N", 0)
+        fresh = kin.inverse("dh", params, target, q0, limits, seed=7)
+    assert first.success.all()
+    np.testing.assert_array_equal(kin.inverse("dh", params, target, q0, limits, seed=7).q, fresh.q)
+    far = target.copy()
+    far[0, :3, 3] += 5000.0                                    # unreachable: the restarts draw
+    a = kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2)
+    b = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
+    with monkeypatch.context() as m:
+        m.setattr(kin, "IK_MEMO_MAX_N", 0)
+        b_fresh = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
+    np.testing.assert_array_equal(b.q, b_fresh.q)
+    assert not np.array_equal(a.q, b.q)
+    np.testing.assert_array_equal(kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2).q, a.q)
+
+
 @pytest.mark.parametrize("convention", CONVENTIONS)
 def test_one_pose_ik_is_the_batch_iteration(convention):
     """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here

@@ -206,3 +206,14 @@ def test_random_robot_follows_the_written_distribution_and_the_seed():
     assert not np.array_equal(random_robot(NOMINAL, 3).vector(), random_robot(NOMINAL, 4).vector())
     world = make_world(NOMINAL, RIG, "random", seed=3)
     np.testing.assert_array_equal(world.robot.vector(), random_robot(NOMINAL, 3).vector())
+
+
+def test_read_psd_on_known_frames_is_read_psd():
+    world = make_world(NOMINAL, RIG, seed=4, laser_drift_deg_per_h=(0.01, -0.02))
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-0.5, 0.5, (7, 6))
+    placement, station = np.zeros(7, int), np.array([0, 1, 2, 3, 4, 1, 2])
+    repeat, time_s, noise = rng.normal(0, 1e-5, 7), np.arange(7) * 15.0, rng.normal(0, 1e-3, (7, 2))
+    frames = world.psd_frame(placement, station, repeat)
+    np.testing.assert_array_equal(world.read_psd_frames(q, frames, time_s, noise),
+                                  world.read_psd(q, placement, station, repeat, time_s, noise))

@@ -45,16 +45,25 @@ def nominal_targets(nominal: RobotModel, rig: Rig, plan: Plan):
     placements = np.array([pl for pl, _ in targets], dtype=int)
     stations = np.array([STATIONS.index(t.station) for _, t in targets], dtype=int)
     dirs = np.concatenate([beam_directions(rig, ps) for ps in plan.sets]) if targets else np.zeros((0, 3))
-    e1 = np.array([rig.placements[pl].e1 for pl in placements]).reshape(-1, 3)
+    e1 = np.array([p.e1 for p in rig.placements]).reshape(-1, 3)[placements]
     rolls = np.array([t.roll for _, t in targets])
     r_flange = frame_from_z(dirs, rolls, x_ref=e1) @ mount.T if targets else np.zeros((0, 3, 3))
-    points = np.array([rig.station_point(pl, t.station) for pl, t in targets]).reshape(-1, 3)
+    points = per_station(placements, stations, rig.station_point).reshape(-1, 3)
     s1 = np.array([t.standoffs[0] for _, t in targets])
     moves = np.array([t.standoffs[1] - t.standoffs[0] for _, t in targets])
     poses = np.tile(np.eye(4), (len(targets), 1, 1))
     poses[:, :3, :3] = r_flange
     poses[:, :3, 3] = points - s1[:, None] * dirs - r_flange @ local_o
     return poses, moves, dirs, stations, placements
+
+
+def per_station(placements: np.ndarray, stations: np.ndarray, fn) -> np.ndarray:
+    """``fn(placement, station name)`` of every target (placement and station indices (T,) each),
+    stacked (T, ...), computed once per distinct (placement, station): the rig's nominal geometry
+    of a station is the same for every set that visits it."""
+    keys, where = np.unique(placements * len(STATIONS) + stations, return_inverse=True)
+    values = np.array([fn(k // len(STATIONS), STATIONS[k % len(STATIONS)]) for k in keys.tolist()])
+    return values[where.reshape(-1)]
 
 
 def joint_hints(plan: Plan, n_joints: int) -> tuple[np.ndarray, np.ndarray]:

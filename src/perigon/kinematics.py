@@ -729,7 +729,8 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     planner's candidate set that is already out of reach: an unreachable pose costs every iteration
     and every restart.
 
-    A single pose (N = 1) runs the same iteration in plain Python floats (`_inverse_one`).
+    A single pose (N = 1) runs the same iteration in plain Python floats (`_inverse_one`). The
+    answers for up to `IK_MEMO_MAX_N` poses are remembered (`_IK_MEMO`), keyed by every input.
     """
     chain = _chain(convention, params)
     params = chain.params
@@ -746,10 +747,6 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
         skip = np.asarray(skip, dtype=bool).reshape(big_n)
         if not skip.any():
             skip = None
-    if big_n == 1 and skip is None and np.isfinite(target).all() and np.isfinite(q).all():
-        return _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
-                            max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
-                            seed=seed, singular_tol=singular_tol)
     key = None
     if big_n <= IK_MEMO_MAX_N:
         key = (convention, params.tobytes(), target.shape, target.tobytes(), q.tobytes(),
@@ -761,20 +758,27 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
             lru.touch(_IK_MEMO, key)
             return _copied(hit[1])
     draws: list = []
-    result = _inverse_batch(lambda qq: forward(convention, params, qq),
-                            lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
-                            tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter, length_scale_mm=length_scale_mm,
-                            restarts=restarts, seed=seed, singular_tol=singular_tol, draws=draws, skip=skip)
+    if big_n == 1 and skip is None and np.isfinite(target).all() and np.isfinite(q).all():
+        result = _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
+                              max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
+                              seed=seed, singular_tol=singular_tol, draws=draws)
+    else:
+        result = _inverse_batch(lambda qq: forward(convention, params, qq),
+                                lambda qq: joint_jacobian(convention, params, qq), target, q, lo, hi,
+                                tol_mm=tol_mm, tol_rad=tol_rad, max_iter=max_iter,
+                                length_scale_mm=length_scale_mm, restarts=restarts, seed=seed,
+                                singular_tol=singular_tol, draws=draws, skip=skip)
     if key is not None:
         # an answer that needed no restart drew no random start: it holds for every seed
         lru.put(_IK_MEMO, key, (seed if draws else None, _copied(result)), IK_MEMO_SIZE)
     return result
 
 
-#: batch IK answers `inverse` keeps (a simulated acquisition commands the same nominal joints for
-#: the same plan in every session: the controller's IK does not depend on the session's noise)
+#: IK answers `inverse` keeps (a simulated acquisition commands the same nominal joints for the
+#: same plan in every session, from the same first pose: the controller's IK does not depend on
+#: the session's noise)
 IK_MEMO_MAX_N = 4096
-IK_MEMO_SIZE = 4
+IK_MEMO_SIZE = 8
 _IK_MEMO: dict[tuple, tuple] = {}
 
 
@@ -836,8 +840,9 @@ def _inverse_batch(forward_fn, jacobian_fn, target: np.ndarray, q: np.ndarray, l
             # damping lam^2, and never below 1e-12 of the largest diagonal entry: at an exact
             # singularity lam^2 alone (down to 1e-12) vanishes in rounding against entries ~1e6
             # and the solve below fails with "Singular matrix"
-            floor = 1e-12 * jjt[:, range(6), range(6)].max(axis=1)
-            jjt[:, range(6), range(6)] += np.maximum(lam[active] ** 2, floor)[:, None]
+            diag = jjt.reshape(-1, 36)[:, ::7]                 # a view of the diagonals
+            floor = 1e-12 * diag.max(axis=1)
+            diag += np.maximum(lam[active] ** 2, floor)[:, None]
             step = np.einsum("nji,nj->ni", jac, np.linalg.solve(jjt, err_a[:, :, None])[:, :, 0])
             big = np.abs(step).max(axis=1, keepdims=True)
             step *= np.minimum(1.0, 0.3 / np.maximum(big, 1e-300))
@@ -933,9 +938,10 @@ def _rotvec_scalar(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple[float, 
 
 def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, tol_mm: float,
                  tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
-                 singular_tol: float) -> IKResult:
+                 singular_tol: float, draws: list | None = None) -> IKResult:
     """`inverse` for one pose: the same damped least squares, steps, restarts and random draws as
-    the batch iteration, on Python floats (FK, joint Jacobian and pose error in one pass)."""
+    the batch iteration, on Python floats (FK, joint Jacobian and pose error in one pass);
+    ``draws`` (a list) gets an entry for every restart that drew a random start."""
     from scipy.linalg.lapack import dposv         # Cholesky solve of the damped normal matrix
 
     n = chain.n
@@ -1006,6 +1012,8 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
             rng = np.random.default_rng(seed)
             sample_lo, sample_hi = _restart_range(lo, hi, n)
         start = rng.uniform(sample_lo, sample_hi, size=(1, n))[0]
+        if draws is not None:
+            draws.append(1)
         q_b, it, state_b = solve(start.tolist())
         total_iter += it
         if cost(state_b[0]) < cost(state[0]):            # keep a restart's answer only if better

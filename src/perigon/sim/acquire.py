@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from ..controller import (ServoSettings, commanded_joints, joint_hints, move_along_beam, nominal_targets,
-                          outside_aperture, pose_one_starts, servo_failed, servo_step, unreachable, wrist_flipped)
+                          outside_aperture, per_station, pose_one_starts, servo_failed, servo_step, unreachable, wrist_flipped)
 from ..errors import AcquisitionError
 from ..measurements import Measurements
 from ..model import RobotModel
@@ -44,22 +44,28 @@ def _streams(seed: int, n_sets: int, n_joints: int, max_iter: int):
     return joint, psd, table
 
 
+def _psd_axes(rig: Rig, placement: np.ndarray, station: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal PSD u and v axes (T, 3) of every target (placement and station indices (T,) each)."""
+    axes = per_station(placement, station, lambda pl, st: rig.psd_axes(pl, st)[:2])
+    return axes[:, 0], axes[:, 1]
+
+
 def _servo(world: World, nominal: RobotModel, rig: Rig, q_cmd, eps, placement, station, repeat,
-           time_s, psd_noise, labels, settings: ServoSettings, pose: int):
-    """Centre the spot on every PSD at once; returns recorded joints, readings and iteration counts."""
+           time_s, psd_noise, labels, settings: ServoSettings, pose: int, axes):
+    """Centre the spot on every PSD at once (``axes``: the nominal (u, v) axes (P, 3) of each PSD, see
+    `_psd_axes`); returns recorded joints, readings and iteration counts."""
     q_cmd = q_cmd.copy()
     n_p = q_cmd.shape[0]
-    axes = [rig.psd_axes(int(pl), STATIONS[int(st)]) for pl, st in zip(placement, station)]
-    eu = np.array([a[0] for a in axes])
-    ev = np.array([a[1] for a in axes])
+    eu, ev = axes
+    frames = world.psd_frame(placement, station, repeat)     # the true PSDs stay where they are
     active = np.ones(n_p, dtype=bool)
     reading = np.zeros((n_p, 2))
     iters = np.zeros(n_p, dtype=int)
     half = rig.half_aperture_mm()
     for it in range(settings.max_iter + 1):
         idx = np.flatnonzero(active)
-        uv = world.read_psd(q_cmd[idx] + eps[idx], placement[idx], station[idx], repeat[idx], time_s[idx],
-                            world.noise.psd_mm * psd_noise[idx, it])
+        uv = world.read_psd_frames(q_cmd[idx] + eps[idx], [f[idx] for f in frames], time_s[idx],
+                                   world.noise.psd_mm * psd_noise[idx, it])
         off = np.abs(uv).max(axis=1) > half
         if off.any():
             i = idx[np.flatnonzero(off)[0]]
@@ -109,6 +115,7 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
         st, pl = stations[sl], placements[sl]
         rep = repeat_all[start:stop].reshape(-1)
         seq = np.arange(5 * start, 5 * stop)
+        axes = _psd_axes(rig, pl, st)
         for pose in (1, 2):
             if pose == 1:
                 q_cmd, ok, err = commanded_joints(nominal, targets[sl], starts[sl], flipped[sl], seed=seed)
@@ -127,7 +134,7 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
             noise = p_noise[start:stop, :, pose - 1].reshape(-1, servo.max_iter + 1, 2)
             time_s = (2 * seq + (pose - 1)) * POSE_DURATION_S
             q_rec, uv, _ = _servo(world, nominal, rig, q_cmd, eps, pl, st, rep, time_s, noise, lab,
-                                  servo, pose)
+                                  servo, pose, axes)
             if not nominal.within_limits(q_rec).all():
                 i = int(np.flatnonzero(~nominal.within_limits(q_rec))[0])
                 raise AcquisitionError(f"{lab[i]}, pose {pose}: the servo drove a joint beyond its limits")
@@ -144,13 +151,12 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
     order_station = stations.reshape(n_sets, 5)
     q_rows = np.zeros((n_sets, 5, 2, n))
     uv_rows = np.zeros((n_sets, 5, 2, 2))
-    for s in range(n_sets):
-        q_rows[s, order_station[s]] = out_q[s]
-        uv_rows[s, order_station[s]] = out_uv[s]
+    rows = (np.arange(n_sets)[:, None], order_station)      # set s, its k-th target's station
+    q_rows[rows] = out_q
+    uv_rows[rows] = out_uv
     times = np.zeros((n_sets, 5, 2))
     seq_all = np.arange(5 * n_sets).reshape(n_sets, 5)
-    for s in range(n_sets):
-        times[s, order_station[s], 0] = 2 * seq_all[s] * POSE_DURATION_S
-        times[s, order_station[s], 1] = (2 * seq_all[s] + 1) * POSE_DURATION_S
+    times[rows + (0,)] = 2 * seq_all * POSE_DURATION_S
+    times[rows + (1,)] = (2 * seq_all + 1) * POSE_DURATION_S
     return Measurements(set=set_ids, station=sta, pose=pose_ids, q=q_rows.reshape(-1, n),
                         uv=uv_rows.reshape(-1, 2), placement=place, time_s=times.reshape(-1))

@@ -123,8 +123,13 @@ class World:
 
     def read_psd(self, q_real, placement, station, repeat, time_s, noise: np.ndarray):
         """PSD readings (P, 2) [mm] of the true beams on the true PSDs, plus ``noise`` (P, 2)."""
+        return self.read_psd_frames(q_real, self.psd_frame(placement, station, repeat), time_s, noise)
+
+    def read_psd_frames(self, q_real, frames, time_s, noise: np.ndarray):
+        """`read_psd` on PSDs whose true frames are known: ``frames`` the (centres, u, v, normals) of
+        `psd_frame`, each (P, 3) [mm and unit vectors] (a servo reads the same PSDs many times)."""
         origin, direction = self.true_beams(q_real, time_s)
-        center, u, v, n = self.psd_frame(placement, station, repeat)
+        center, u, v, n = frames
         hit, _ = intersect_plane(origin, direction, n, center)
         d = hit - center
         return np.stack((np.einsum("ij,ij->i", d, u), np.einsum("ij,ij->i", d, v)), axis=1) + noise
