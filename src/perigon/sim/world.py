@@ -177,9 +177,9 @@ def robot_errors(nominal: RobotModel, spec: str, seed: int = 0) -> RobotModel:
         if nominal.n_joints != 6:
             raise InputError("--errors paper-table1 needs a 6-joint robot")
         vec = nominal.vector()
+        index = {name: k for k, name in enumerate(nominal.param_names())}     # a 6-joint DH table's
         for name, err in PAPER_TABLE1_ERRORS.items():
-            k = nominal.param_index(name)
-            vec[k] += err if nominal.is_length(name) else math.radians(err)
+            vec[index[name]] += err if nominal.is_length(name) else math.radians(err)
         return nominal.with_vector(vec, name=f"{nominal.name} (true: paper Table 1 errors)")
     path = Path(spec)
     if not path.exists():
