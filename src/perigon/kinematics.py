@@ -666,18 +666,16 @@ def _rotvec_batch(m: np.ndarray) -> np.ndarray:
     2008, as `_rotvec_scalar`), in a few NumPy passes instead of scipy's checks and copies."""
     m = np.asarray(m, dtype=float)
     big_n = m.shape[0]
-    diag = m[:, [0, 1, 2], [0, 1, 2]]
+    flat = m.reshape(big_n, 9)
+    diag = flat[:, ::4]
     trace = diag.sum(axis=1)
     choice = np.argmax(np.concatenate((diag, trace[:, None]), axis=1), axis=1)
     quat = np.empty((big_n, 4))
-    quat[:, 0] = m[:, 2, 1] - m[:, 1, 2]
-    quat[:, 1] = m[:, 0, 2] - m[:, 2, 0]
-    quat[:, 2] = m[:, 1, 0] - m[:, 0, 1]
+    np.subtract(flat[:, _ROTVEC_PLUS], flat[:, _ROTVEC_MINUS], out=quat[:, :3])
     quat[:, 3] = 1.0 + trace
-    for i in range(3):
+    # the rows whose largest of (m00, m11, m22, trace) is a diagonal entry i: rare near identity
+    for i in np.flatnonzero(np.bincount(choice, minlength=4)[:3]).tolist():
         rows = np.flatnonzero(choice == i)
-        if rows.size == 0:
-            continue
         j, k = (i + 1) % 3, (i + 2) % 3
         mm = m[rows]
         quat[rows, i] = 1.0 - trace[rows] + 2.0 * mm[:, i, i]
@@ -694,6 +692,10 @@ def _rotvec_batch(m: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(0.5 * angle))
     return scale[:, None] * vec
+
+
+#: flat indices of (m21, m02, m10) and (m12, m20, m01): the trace branch's quaternion vector part
+_ROTVEC_PLUS, _ROTVEC_MINUS = np.array([7, 2, 3]), np.array([5, 6, 1])
 
 
 @dataclass(frozen=True)
@@ -901,7 +903,12 @@ def _pose_error_fn(forward_fn, target, q, length_scale_mm):
     e_pos = target[:, :3, 3] - t[:, :3, 3]
     e_rot = rotation_error(target[:, :3, :3], t[:, :3, :3])
     err = np.concatenate((e_pos, length_scale_mm * e_rot), axis=1)
-    return err, np.linalg.norm(e_pos, axis=1), np.linalg.norm(e_rot, axis=1)
+    return err, _row_norms(e_pos), _row_norms(e_rot)
+
+
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(x, axis=1) of a real (N, 3) array, the same sum of squares without its dispatch."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
 def _rotvec_scalar(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple[float, float, float]:
