@@ -71,7 +71,8 @@ def position_errors(model: RobotModel, points: TrackerPoints, *, registered: boo
 
 
 def tool_registered_errors(model: RobotModel, points: TrackerPoints, tool_mm=(0.0, 0.0, 0.0),
-                           iterations: int = TOOL_FIT_ITERATIONS, frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                           iterations: int = TOOL_FIT_ITERATIONS,
+                           frames: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Errors [mm] after fitting the tracker-to-base transform and the point's offset in the flange
     frame together (Gauss-Newton on 9 unknowns from the Kabsch registration at ``tool_mm``), and the
     fitted offset (3,) [mm]. ``frames``: the model's flange frames at ``points.q`` where the caller

@@ -23,7 +23,8 @@ from typing import Callable
 import numpy as np
 
 from ..controller import (ServoSettings, commanded_joints, joint_hints, move_along_beam, nominal_targets,
-                          outside_aperture, per_station, pose_one_starts, servo_failed, servo_step, unreachable, wrist_flipped)
+                          outside_aperture, per_station, pose_one_starts, servo_failed, servo_step, unreachable,
+                          wrist_flipped)
 from ..errors import AcquisitionError
 from ..measurements import Measurements
 from ..model import RobotModel
