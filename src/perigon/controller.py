@@ -44,7 +44,8 @@ def nominal_targets(nominal: RobotModel, rig: Rig, plan: Plan):
     targets = [(ps.placement, t) for ps in plan.sets for t in ps.targets]
     placements = np.array([pl for pl, _ in targets], dtype=int)
     stations = np.array([STATIONS.index(t.station) for _, t in targets], dtype=int)
-    dirs = np.concatenate([beam_directions(rig, ps) for ps in plan.sets]) if targets else np.zeros((0, 3))
+    dirs = beam_directions(rig, placements, np.array([t.tilt for _, t in targets], dtype=float),
+                           np.array([t.tilt_azimuth for _, t in targets], dtype=float))
     e1 = np.array([p.e1 for p in rig.placements]).reshape(-1, 3)[placements]
     rolls = np.array([t.roll for _, t in targets])
     r_flange = frame_from_z(dirs, rolls, x_ref=e1) @ mount.T if targets else np.zeros((0, 3, 3))

@@ -246,11 +246,11 @@ def load_plan(path: str | Path, n_placements: int | None = None) -> Plan:
     return plan_from_dict(read_toml(path), source=str(path), n_placements=n_placements)
 
 
-def beam_directions(rig, plan_set: PlanSet) -> np.ndarray:
-    """Nominal beam directions (5, 3) of a set's targets: -axis tilted by (tilt, azimuth)."""
-    p = rig.placements[plan_set.placement]
-    out = []
-    for t in plan_set.targets:
-        lateral = math.cos(t.tilt_azimuth) * p.e1 + math.sin(t.tilt_azimuth) * p.e2
-        out.append(-(math.cos(t.tilt) * p.axis) + math.sin(t.tilt) * lateral)
-    return np.array(out)
+def beam_directions(rig, placements: np.ndarray, tilts: np.ndarray, azimuths: np.ndarray) -> np.ndarray:
+    """Nominal beam directions (T, 3) of T targets, given their table placements (T,) and beam tilts
+    and tilt azimuths (T,) [rad]: -axis tilted by the tilt towards cos(azimuth) e1 + sin(azimuth) e2."""
+    axis = np.array([p.axis for p in rig.placements]).reshape(-1, 3)[placements]
+    e1 = np.array([p.e1 for p in rig.placements]).reshape(-1, 3)[placements]
+    e2 = np.array([p.e2 for p in rig.placements]).reshape(-1, 3)[placements]
+    lateral = np.cos(azimuths)[:, None] * e1 + np.sin(azimuths)[:, None] * e2
+    return -(np.cos(tilts)[:, None] * axis) + np.sin(tilts)[:, None] * lateral
