@@ -94,6 +94,15 @@ def test_the_shipped_plan_is_what_the_planner_makes(plan10):
         assert again == pytest.approx(plan10.predicted_mm, rel=0.05)
 
 
+def test_the_plan_does_not_hang_on_a_lucky_seed():
+    """The greedy choice is only as good as its candidate pool: with 60 second-round candidates per
+    placement, seeds 2, 4 and 7 gave plans predicting 0.030, 0.026 and 0.026 mm against 0.019 for
+    seed 0. With the larger pool every seed's plan predicts at most 0.022 mm (default rig)."""
+    for seed in (2, 4, 7):
+        res = plan_poses(NOMINAL, RIG, n_sets=10, seed=seed)
+        assert res.predicted_mm <= 0.022, seed
+
+
 def test_one_placement_still_gives_the_sets_asked_for():
     """Issue 12: --sets 10 --placements 1 used to return 6 sets silently."""
     res = plan_poses(NOMINAL, RIG, n_sets=10, max_placements=1, seed=0)

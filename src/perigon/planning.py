@@ -73,6 +73,12 @@ def candidate_placements(rig: Rig, radii_mm=(280.0, 340.0, 400.0), azimuths_deg=
 #: further back along the beam (a long move along the beam tells the beam's direction well)
 STANDOFF_RANGE_MM = (80.0, 160.0)
 MOVE_MM = 120.0
+#: candidate sets drawn per chosen placement in the planner's second round: at least this many, and
+#: this many per set asked for. The greedy choice is only as good as its pool: with 60 per placement
+#: the predicted error of a 10-set plan on the default rig ranged 0.018-0.030 mm over seeds 0-7
+#: (mean 0.023), with 180 it ranges 0.018-0.021 mm (mean 0.020), for 0.1 s more
+SECOND_ROUND_PER_PLACEMENT = 180
+SECOND_ROUND_PER_SET = 12
 
 
 def random_sets(n: int, n_placements: int, rng: np.random.Generator, *, max_tilt_deg: float,
@@ -427,7 +433,7 @@ def plan_poses(nominal: RobotModel, rig: Rig, *, n_sets: int = 10, max_placement
     chosen_places = [places[pl] for pl in used]
     rig2 = replace(rig, placements=tuple(chosen_places))
     pool2, q2 = [], np.zeros((0, 5, 2, nominal.n_joints))
-    per = max(60, 4 * n_sets)
+    per = max(SECOND_ROUND_PER_PLACEMENT, SECOND_ROUND_PER_SET * n_sets)
     for _ in range(12):
         fresh = []
         for k in range(len(chosen_places)):
