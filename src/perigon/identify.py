@@ -224,6 +224,8 @@ class Problem:
             self.row_slices.append(slice(r0, r0 + m))
             r0 += m
         self.m = r0
+        #: every row's sigma is 1 (constraints that whiten themselves): nothing to divide
+        self._unit_sigma = bool(np.all(self.sigma == 1.0))
         self._last: tuple | None = None
 
     def name_of(self, block) -> str:
@@ -296,10 +298,13 @@ class Problem:
             own = whiten and hasattr(c, "whiten")
             r[rows] = c.whiten(rc) if own else rc
             if jacobian:
+                part = jac[rows]
                 for key, block_jac in jc.items():
                     o = 0 if key is ROBOT or key == ROBOT else self._offset[id(key)]
-                    jac[rows, o:o + block_jac.shape[1]] = c.whiten(block_jac) if own else block_jac
-        if whiten:
+                    part[:, o:o + block_jac.shape[1]] = block_jac
+                if own:             # whitening is linear and acts on each column alone: all blocks at once
+                    part[...] = c.whiten(part)
+        if whiten and not self._unit_sigma:
             r /= self.sigma
             if jacobian:
                 jac /= self.sigma[:, None]

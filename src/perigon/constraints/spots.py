@@ -21,6 +21,8 @@ unless freed).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..measurements import Measurements
@@ -71,6 +73,10 @@ class BeamSpots:
             raise ValueError(f"unknown plane mode {plane_mode!r}")
         ea, eb = perpendicular_basis(self.n0_group)
         self.ea_group, self.eb_group = ea, eb
+        # the same per pose (M, 3): the starting normal and the plane's tilt axes of each pose's group
+        self.n0, self.ea, self.eb = self.n0_group[self.group], ea[self.group], eb[self.group]
+        #: (M, 2, 3) each pose's in-plane axes (ea, eb), the rows of its spot's in-plane components
+        self.basis = np.stack((self.ea, self.eb), axis=1)
         self.time_h = np.nan_to_num(meas.time_s, nan=0.0) / 3600.0
         self.m = m
         self.laser, self.plane = self._make_blocks()
@@ -113,65 +119,83 @@ class BeamSpots:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self, state: State):
-        """(C (M,3), dC/drobot (M,3,K) or None, dC/dlaser (M,3,L) or None, dC/dplane (M,3,3) or None)."""
+        """(C (M,3), dC/drobot (M,3,K) or None, dC/dlaser (M,3,L) or None, dC/dplane (M,3,3) or None,
+        the current plane normals n (M, 3))."""
         key = ("spots", id(self))
         if key in state.cache:
             return state.cache[key]
         jac = state.want_jacobian
-        robot = state.robot
         lv = state.values[self.laser]
         ox, oy, tx, ty = lv[:4]
+        frames = state.robot.fk(self.q)
+        r, p = frames[:, :3, :3], frames[:, :3, 3]
         if self.drift:
             tx_i = tx + lv[4] * self.time_h
             ty_i = ty + lv[5] * self.time_h
-        else:
-            tx_i = np.full(self.m, tx)
-            ty_i = np.full(self.m, ty)
-        frames = robot.fk(self.q)
-        r, p = frames[:, :3, :3], frames[:, :3, 3]
-        l_o = np.array([ox, oy, 0.0])
-        cx, sx, cy, sy = np.cos(tx_i), np.sin(tx_i), np.cos(ty_i), np.sin(ty_i)
-        l_d = np.stack((sy * cx, -sx, cy * cx), axis=1)                  # (M, 3)
-        b = p + r @ l_o
-        u = np.einsum("mij,mj->mi", r, l_d)
-        pv = state.values[self.plane].reshape(-1, 3)[self.group]              # (M, 3): tilt a, tilt b, offset
-        n0, ea, eb = self.n0_group[self.group], self.ea_group[self.group], self.eb_group[self.group]
-        n_raw = n0 + pv[:, :1] * ea + pv[:, 1:2] * eb
-        n_norm = np.linalg.norm(n_raw, axis=1, keepdims=True)
-        n = n_raw / n_norm
-        h = pv[:, 2]
+            cx, sx, cy, sy = np.cos(tx_i), np.sin(tx_i), np.cos(ty_i), np.sin(ty_i)
+            l_d = np.stack((sy * cx, -sx, cy * cx), axis=1)                  # (M, 3)
+            u = np.einsum("mij,mj->mi", r, l_d)
+        else:                                                               # one direction for every pose
+            cx, sx, cy, sy = math.cos(tx), math.sin(tx), math.cos(ty), math.sin(ty)
+            u = np.einsum("mij,j->mi", r, np.array((sy * cx, -sx, cy * cx)))
+        b = p + r @ np.array([ox, oy, 0.0])
+        pv = self.plane_values(state)
+        n, n_norm = self.normals(pv)
         nu = np.einsum("mi,mi->m", n, u)
-        t = (h - np.einsum("mi,mi->m", n, b - self.c0)) / nu
+        t = (pv[:, 2] - np.einsum("mi,mi->m", n, b - self.c0)) / nu
         spot = b + t[:, None] * u
         c = spot - self.correction
         out = (c, None, None, None, n)
         if jac:
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
-            lever = skew(spot - p)
-            d_robot = self._robot_jacobian(state, proj, lever)
-            dl = np.zeros((self.m, 3, len(lv)))
-            dl[:, :, 0] = r[:, :, 0]
-            dl[:, :, 1] = r[:, :, 1]
+            d_robot = self._robot_jacobian(state, proj, skew(spot - p))
+            d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(r, t, cx, sx, cy, sy, len(lv)))
+            out = (c, d_robot, d_laser, self._plane_columns(u, nu, n, n_norm, spot), n)
+        state.cache[key] = out
+        return out
+
+    def plane_values(self, state: State) -> np.ndarray:
+        """(M, 3) each pose's plane block values: tilt a, tilt b [rad], offset [mm]."""
+        return state.values[self.plane].reshape(-1, 3)[self.group]
+
+    def normals(self, pv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each pose's plane normal n (M, 3) for plane values pv (M, 3), and |n_raw| (M, 1) of the
+        tilted normal n_raw = n0 + tilt_a ea + tilt_b eb before it is made unit."""
+        n_raw = self.n0 + pv[:, :1] * self.ea + pv[:, 1:2] * self.eb
+        n_norm = np.linalg.norm(n_raw, axis=1, keepdims=True)
+        return n_raw / n_norm, n_norm
+
+    def _laser_columns(self, r, t, cx, sx, cy, sy, size: int) -> np.ndarray:
+        """(M, 3, L) derivative of the beam point at the spot's beam parameter t [mm] with respect to
+        the laser block (ox, oy [mm], tx, ty [rad], drifts [rad/h]), before the projection onto the plane."""
+        dl = np.zeros((self.m, 3, size))
+        dl[:, :, 0] = r[:, :, 0]
+        dl[:, :, 1] = r[:, :, 1]
+        if self.drift:
             d_ltx = np.stack((-sy * sx, -cx, -cy * sx), axis=1)
             d_lty = np.stack((cy * cx, np.zeros_like(cx), -sy * cx), axis=1)
             du_tx = np.einsum("mij,mj->mi", r, d_ltx)
             du_ty = np.einsum("mij,mj->mi", r, d_lty)
-            dl[:, :, 2] = t[:, None] * du_tx
-            dl[:, :, 3] = t[:, None] * du_ty
-            if self.drift:
-                dl[:, :, 4] = dl[:, :, 2] * self.time_h[:, None]
-                dl[:, :, 5] = dl[:, :, 3] * self.time_h[:, None]
-            d_laser = np.einsum("mij,mjk->mik", proj, dl)
-            # plane: dP/dh = u / (n.u); dP/dn = -u (P - c0)^T / (n.u); dn/da = (I - n n^T) ea / |n_raw|
-            d_plane = np.zeros((self.m, 3, 3))
-            d_plane[:, :, 2] = u / nu[:, None]
-            rel = spot - self.c0
-            for col, e in ((0, ea), (1, eb)):
-                dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_norm
-                d_plane[:, :, col] = -u * (np.einsum("mi,mi->m", rel, dn) / nu)[:, None]
-            out = (c, d_robot, d_laser, d_plane, n)
-        state.cache[key] = out
-        return out
+        else:
+            du_tx = np.einsum("mij,j->mi", r, np.array((-sy * sx, -cx, -cy * sx)))
+            du_ty = np.einsum("mij,j->mi", r, np.array((cy * cx, 0.0, -sy * cx)))
+        np.multiply(t[:, None], du_tx, out=dl[:, :, 2])
+        np.multiply(t[:, None], du_ty, out=dl[:, :, 3])
+        if self.drift:
+            dl[:, :, 4] = dl[:, :, 2] * self.time_h[:, None]
+            dl[:, :, 5] = dl[:, :, 3] * self.time_h[:, None]
+        return dl
+
+    def _plane_columns(self, u, nu, n, n_norm, spot) -> np.ndarray:
+        """(M, 3, 3) derivative of the spots [mm] with respect to their plane's two tilts [rad] and offset
+        [mm]: dP/dh = u / (n.u); dP/dn = -u (P - c0)^T / (n.u); dn/da = (I - n n^T) ea / |n_raw|."""
+        d_plane = np.empty((self.m, 3, 3))
+        d_plane[:, :, 2] = u / nu[:, None]
+        rel = spot - self.c0
+        for col, e in ((0, self.ea), (1, self.eb)):
+            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_norm
+            d_plane[:, :, col] = -u * (np.einsum("mi,mi->m", rel, dn) / nu)[:, None]
+        return d_plane
 
     def _robot_jacobian(self, state: State, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
         """(M, 3, K) derivative of the spots with respect to the robot parameters (or (M, k, K) onto
@@ -238,15 +262,14 @@ class BeamSpots:
     def plane_columns(self, d_rows: np.ndarray, row_group: np.ndarray) -> np.ndarray:
         """(R, 3) derivatives w.r.t. each row's own plane -> (R, 3 * n_groups) block Jacobian."""
         out = np.zeros((d_rows.shape[0], 3 * self.n_groups))
-        cols = 3 * row_group[:, None] + np.arange(3)[None, :]
-        np.put_along_axis(out, cols, d_rows, axis=1)
+        out[np.arange(d_rows.shape[0])[:, None], 3 * row_group[:, None] + np.arange(3)] = d_rows
         return out
 
     def station_points(self, state: State):
         """Per set and station, the mean of the two poses' spots: X (S, 5, 3), dX/drobot (S, 5, 3, K),
         dX/dlaser (S, 5, 3, L), dX/dplane (S, 5, 3, 3) (w.r.t. the set's own plane group), and the
         set's fixed measuring normal (S, 3)."""
-        c, d_r, d_l, d_p, n = self.evaluate(state)
+        c, d_r, d_l, d_p, _ = self.evaluate(state)
         idx = self.index
         x = 0.5 * (c[idx[:, :, 0]] + c[idx[:, :, 1]])
         # angles are measured about the group's fixed starting normal: the points lie in the current

@@ -63,8 +63,13 @@ class TableGeometry:
         self.is_o = self.station == 0
         self.e1 = np.array([pl.e1 for pl in rig.placements])[self.place]
         self.c0 = spots.c0
-        self.basis = np.stack((spots.ea_group[spots.group], spots.eb_group[spots.group]), axis=1)   # (M, 2, 3)
+        self.basis = spots.basis               # (M, 2, 3)
         spots.robot_rows = self.basis          # only the in-plane components of the spots' robot Jacobian
+        self.cumulative = _CUMULATIVE[self.station]                                          # (M, 3)
+        self.o_mask = self.is_o[:, None].astype(float)          # (M, 1): 1 at station O, else 0
+        self.ring_mask = 1.0 - self.o_mask                      # 1 at stations A..D
+        self.row_group = np.repeat(spots.group, 2)              # plane group of each row
+        self.row_place = np.repeat(self.place, 2)               # table placement of each row
         cov = spots.spot_covariance(nominal, rig.noise.joint_sigma_rad, rig.noise.psd_sigma_mm)
         chol = np.linalg.cholesky(cov)
         self.whitener = np.linalg.inv(chol)                                                   # (M, 2, 2)
@@ -127,11 +132,11 @@ class TableGeometry:
         d1 = state.values[self.psd1]
         radius = state.values[self.radius][0]
         eps = state.values[self.indexing]
-        pv = state.values[spots.plane].reshape(-1, 3)[spots.group]
+        pv = spots.plane_values(state)
         h = pv[:, 2]
         a1, a2, w, wn = self._frame(n)
         gamma = tv[:, 2]
-        psi = self.phi + gamma + _CUMULATIVE[self.station] @ eps
+        psi = self.phi + gamma + self.cumulative @ eps
         cg, sg = np.cos(gamma), np.sin(gamma)
         cp, sp = np.cos(psi), np.sin(psi)
         # local (e1', e2') coefficients of the station point relative to the table centre
@@ -143,47 +148,62 @@ class TableGeometry:
         r = np.einsum("mai,mi->ma", self.basis, diff).reshape(-1)
         if not state.want_jacobian:
             return r, {}
-        proj = self.basis
-
-        def rows(d3: np.ndarray) -> np.ndarray:                        # (M, 3, k) -> (2M, k)
-            return np.einsum("mai,mik->mak", proj, d3).reshape(2 * spots.m, -1)
-
-        jac = {ROBOT: d_r.reshape(2 * spots.m, -1), spots.laser: rows(d_l)}
+        # d(spot - station point) / d(laser, plane, table, psd1, indexing), side by side (M, 3, k),
+        # projected onto the in-plane axes in one pass
+        n_laser = d_l.shape[2]
+        d3 = np.empty((spots.m, 3, n_laser + 11))
+        d3[:, :, :n_laser] = d_l
         # plane: the spot moves (d_p) and so do the station points (through n and h)
-        dx_p = np.zeros((spots.m, 3, 3))
-        dx_p[:, :, 2] = n
-        n_raw_norm = np.linalg.norm(spots.n0_group[spots.group] + pv[:, :1] * spots.ea_group[spots.group]
-                                    + pv[:, 1:2] * spots.eb_group[spots.group], axis=1, keepdims=True)
-        coef1 = tv[:, 0] + la
-        coef2 = tv[:, 1] + lb
-        for col, e in ((0, spots.ea_group[spots.group]), (1, spots.eb_group[spots.group])):
-            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_raw_norm
-            dw = -np.einsum("mi,mi->m", self.e1, dn)[:, None] * n - np.einsum("mi,mi->m", self.e1, n)[:, None] * dn
-            da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
-            da2 = cross(dn, a1) + cross(n, da1)
-            dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
-        jac[spots.plane] = spots.plane_columns(rows(d_p - dx_p), np.repeat(spots.group, 2))
+        np.subtract(d_p, self._station_plane_columns(n, pv, h, tv, la, lb, a1, wn), out=d3[:, :, n_laser:n_laser + 3])
         # table block: shifts and the zero angle, per placement
         dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
         dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
-        dx_t = np.stack((a1, a2, dla_dg[:, None] * a1 + dlb_dg[:, None] * a2), axis=2)    # (M, 3, 3)
-        jt = -rows(dx_t)
-        table = np.zeros((2 * spots.m, 3 * self.n_places))
-        cols = 3 * np.repeat(self.place, 2)[:, None] + np.arange(3)[None, :]
-        np.put_along_axis(table, cols, jt, axis=1)
-        jac[self.table] = table
+        d_table = d3[:, :, n_laser + 3:n_laser + 6]
+        np.negative(a1, out=d_table[:, :, 0])
+        np.negative(a2, out=d_table[:, :, 1])
+        np.negative(dla_dg[:, None] * a1 + dlb_dg[:, None] * a2, out=d_table[:, :, 2])
         # PSD1 offset (station O only)
-        o = self.is_o[:, None].astype(float)
-        dx_d = np.stack((o * (cg[:, None] * a1 + sg[:, None] * a2), o * (-sg[:, None] * a1 + cg[:, None] * a2)), axis=2)
-        jac[self.psd1] = -rows(dx_d)
-        # radius (stations A..D)
-        ring = (~self.is_o)[:, None].astype(float)
-        jac[self.radius] = -rows((ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None])
+        o = self.o_mask
+        np.negative(o * (cg[:, None] * a1 + sg[:, None] * a2), out=d3[:, :, n_laser + 6])
+        np.negative(o * (-sg[:, None] * a1 + cg[:, None] * a2), out=d3[:, :, n_laser + 7])
         # indexing errors: through psi
+        ring = self.ring_mask
         dpsi = (ring * (-radius * sp[:, None] * a1 + radius * cp[:, None] * a2))        # (M, 3)
-        jac[self.indexing] = -rows(dpsi[:, :, None] * _CUMULATIVE[self.station][:, None, :])
+        np.multiply(-dpsi[:, :, None], self.cumulative[:, None, :], out=d3[:, :, n_laser + 8:])
+        rows = np.einsum("mai,mik->mak", self.basis, d3).reshape(2 * spots.m, -1)
+        jac = {ROBOT: d_r.reshape(2 * spots.m, -1), spots.laser: rows[:, :n_laser],
+               spots.plane: spots.plane_columns(rows[:, n_laser:n_laser + 3], self.row_group),
+               self.table: _placement_columns(rows[:, n_laser + 3:n_laser + 6], self.row_place, self.n_places),
+               self.psd1: rows[:, n_laser + 6:n_laser + 8], self.indexing: rows[:, n_laser + 8:]}
+        # radius (stations A..D): one column, projected on its own
+        d_radius = -(ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None]
+        jac[self.radius] = np.einsum("mai,mik->mak", self.basis, d_radius).reshape(2 * spots.m, -1)
         return r, jac
 
+    def _station_plane_columns(self, n, pv, h, tv, la, lb, a1, wn) -> np.ndarray:
+        """(M, 3, 3) derivative of the station points [mm] with respect to their plane's two tilts [rad]
+        (through the normal n and the in-plane axes it turns) and its offset h along n [mm]."""
+        spots = self.spots
+        dx_p = np.empty((spots.m, 3, 3))
+        dx_p[:, :, 2] = n
+        _, n_raw_norm = spots.normals(pv)
+        coef1 = tv[:, 0] + la
+        coef2 = tv[:, 1] + lb
+        e1n = np.einsum("mi,mi->m", self.e1, n)[:, None]
+        for col, e in ((0, spots.ea), (1, spots.eb)):
+            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_raw_norm
+            dw = -np.einsum("mi,mi->m", self.e1, dn)[:, None] * n - e1n * dn
+            da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
+            da2 = cross(dn, a1) + cross(n, da1)
+            dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
+        return dx_p
+
+
+def _placement_columns(d_rows: np.ndarray, row_place: np.ndarray, n_places: int) -> np.ndarray:
+    """(R, 3) derivatives w.r.t. each row's own table placement -> (R, 3 * n_places) block Jacobian."""
+    out = np.zeros((d_rows.shape[0], 3 * n_places))
+    out[np.arange(d_rows.shape[0])[:, None], 3 * row_place[:, None] + np.arange(3)] = d_rows
+    return out
 
 
 # ---------------------------------------------------------------------- the method: combined
