@@ -227,6 +227,7 @@ class Problem:
         #: every row's sigma is 1 (constraints that whiten themselves): nothing to divide
         self._unit_sigma = bool(np.all(self.sigma == 1.0))
         self._last: tuple | None = None
+        self._robot_last: tuple | None = None
 
     def name_of(self, block) -> str:
         """The display name of a Block (``ROBOT`` for the robot)."""
@@ -289,7 +290,7 @@ class Problem:
     def _evaluate(self, x: np.ndarray, jacobian: bool, whiten: bool,
                   robot_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
         vals = self.state_values(x)
-        state = State(robot=self.nominal.with_vector(vals[ROBOT]), values=vals, want_jacobian=jacobian,
+        state = State(robot=self._robot_model(vals[ROBOT]), values=vals, want_jacobian=jacobian,
                       robot_jacobian=robot_jacobian)
         r = np.empty(self.m)
         jac = np.zeros((self.m, self.n)) if jacobian else None
@@ -309,6 +310,14 @@ class Problem:
             if jacobian:
                 jac /= self.sigma[:, None]
         return r, jac
+
+    def _robot_model(self, vec: np.ndarray) -> RobotModel:
+        """The nominal model with the robot block's values ``vec`` (mm, rad); the last one is kept: a
+        solve over the nuisance blocks alone evaluates one robot many times."""
+        key = vec.tobytes()
+        if self._robot_last is None or self._robot_last[0] != key:
+            self._robot_last = (key, self.nominal.with_vector(vec))
+        return self._robot_last[1]
 
     def raw_residuals(self, x: np.ndarray) -> list[np.ndarray]:
         """Unwhitened residuals per constraint, in each constraint's unit."""

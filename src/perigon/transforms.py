@@ -6,6 +6,7 @@
 * ``skew``: the cross-product matrix, ``skew(v) @ w == cross(v, w)``.
 * ``cross``: the cross product along the **last** axis of broadcastable arrays (N, 3) (NumPy's
   ``np.cross`` pays a large per-call overhead on small batches).
+* ``norm``: the Euclidean norm along the last axis (np.linalg.norm's arithmetic, less overhead).
 * ``perpendicular_basis``: two unit vectors spanning the plane normal to a unit vector.
 
 (The batch forward kinematics keep their own fused, in-place kernels in perigon.kinematics.)
@@ -74,6 +75,12 @@ def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
     out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
     return out
+
+
+def norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:
+    """Euclidean norm along the last axis: np.linalg.norm(v, axis=-1)'s arithmetic (the same
+    numbers) without its per-call overhead."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1, keepdims=keepdims))
 
 
 def perpendicular_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

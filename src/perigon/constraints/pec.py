@@ -93,7 +93,11 @@ class PecAngles:
                                            2 * math.pi + phi[0] - phi[3]])
         self.n_sets = spots.index.shape[0]
         self.indexing = indexing_block(indexing_free)
-        _, ga, gb, _ = self._angles(spots.starting_state())
+        _, ga, gb, _ = self._angles(spots.spot_state(), gradients=True)
+        self.row_group = np.repeat(spots.set_groups(), 4)           # plane group of each row
+        #: (4S, 3) d r / d (eps_AB, eps_BC, eps_CD) of every row (constant, read-only)
+        self.indexing_rows = np.tile(np.vstack((-np.eye(3), np.ones((1, 3)))), (self.n_sets, 1))
+        self.indexing_rows.setflags(write=False)
         self.whitener = set_whitener(ga, gb, spots.station_covariance(rig.noise))
 
     def blocks(self) -> list[Block]:
@@ -108,10 +112,11 @@ class PecAngles:
     def whiten(self, rows: np.ndarray) -> np.ndarray:
         return apply_set_whitener(self.whitener, rows)
 
-    def _angles(self, state: State):
-        """theta (S, 4), d theta / d X_from and d X_to (S, 4, 3) each, and the station points' data."""
-        pts = self.spots.station_points(state)
-        x, m = pts[0], pts[4]
+    def _angles(self, state: State, gradients: bool):
+        """theta (S, 4), d theta / d X_from and d X_to (S, 4, 3) each (None without ``gradients``), and
+        the station points' data (`BeamSpots.station_derivatives`)."""
+        pts = self.spots.station_derivatives(state)
+        x, m = pts[0], pts[3]
         o = x[:, 0]
         a = x[:, K_FROM] - o[:, None]
         b = x[:, K_TO] - o[:, None]
@@ -121,13 +126,15 @@ class PecAngles:
         ab = cross(a_p, b_p)
         theta = np.arctan2(np.einsum("ski,ski->sk", ab, np.broadcast_to(mm, ab.shape)),
                            np.einsum("ski,ski->sk", a_p, b_p))
+        if not gradients:
+            return theta, None, None, pts
         mb = np.broadcast_to(mm, a_p.shape)
         ga = -cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
         gb = cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
         return theta, ga, gb, pts
 
     def evaluate(self, state: State):
-        theta, ga, gb, (x, dxr, dxl, dxp, _) = self._angles(state)
+        theta, ga, gb, (x, dx, (k, l), _) = self._angles(state, state.want_jacobian)
         s = x.shape[0]
         k_from, k_to = K_FROM, K_TO
         eps = indexing_errors(state.values[self.indexing])
@@ -135,18 +142,13 @@ class PecAngles:
         if not state.want_jacobian:
             return r, {}
 
-        def chain(dx):
-            d_a = dx[:, k_from] - dx[:, :1]
-            d_b = dx[:, k_to] - dx[:, :1]
-            return (np.einsum("ski,skic->skc", ga, d_a) + np.einsum("ski,skic->skc", gb, d_b)).reshape(4 * s, -1)
-
-        jac = {ROBOT: chain(dxr), self.spots.laser: chain(dxl)}
-        d_plane = chain(dxp)
-        jac[self.spots.plane] = self.spots.plane_columns(d_plane, np.repeat(self.spots.set_groups(), 4))
-        d_eps = np.zeros((4, 3))
-        d_eps[:3] = -np.eye(3)
-        d_eps[3] = 1.0
-        jac[self.indexing] = np.tile(d_eps, (s, 1))
+        # the chain rule through the station points, robot, laser and plane columns side by side
+        d_a = dx[:, k_from] - dx[:, :1]
+        d_b = dx[:, k_to] - dx[:, :1]
+        d = (np.einsum("ski,skic->skc", ga, d_a) + np.einsum("ski,skic->skc", gb, d_b)).reshape(4 * s, -1)
+        jac = {ROBOT: d[:, :k], self.spots.laser: d[:, k:k + l],
+               self.spots.plane: self.spots.plane_columns(d[:, k + l:], self.row_group)}
+        jac[self.indexing] = self.indexing_rows
         return r, jac
 
 

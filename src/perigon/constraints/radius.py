@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rig import Rig
+from ..transforms import norm
 from .base import ROBOT, Block, Method, Option, State, relative_nulls
 from .pec import apply_set_whitener, set_whitener
 from .spots import BeamSpots
@@ -35,7 +36,8 @@ class RadiusDistances:
         self.radius_free = radius_free
         self.radius = radius_block(rig, radius_free)
         self.n_sets = spots.index.shape[0]
-        x = spots.station_points(spots.starting_state())[0]
+        x = spots.station_points(spots.spot_state())[0]
+        self.row_group = np.repeat(spots.set_groups(), 4)           # plane group of each row
         d = x[:, 1:] - x[:, :1]
         unit = d / np.linalg.norm(d, axis=2, keepdims=True)
         self.whitener = set_whitener(unit, None, spots.station_covariance(rig.noise))
@@ -53,20 +55,18 @@ class RadiusDistances:
         return np.ones(4 * self.n_sets)
 
     def evaluate(self, state: State):
-        x, dxr, dxl, dxp, _ = self.spots.station_points(state)
+        x, dx, (k, l), _ = self.spots.station_derivatives(state)
         s = x.shape[0]
         d = x[:, 1:] - x[:, :1]
-        dist = np.linalg.norm(d, axis=2)
+        dist = norm(d)
         r = (dist - state.values[self.radius][0]).reshape(-1)
         if not state.want_jacobian:
             return r, {}
         unit = d / dist[..., None]
-
-        def chain(dx):
-            return np.einsum("ski,skic->skc", unit, dx[:, 1:] - dx[:, :1]).reshape(4 * s, -1)
-
-        jac = {ROBOT: chain(dxr), self.spots.laser: chain(dxl),
-               self.spots.plane: self.spots.plane_columns(chain(dxp), np.repeat(self.spots.set_groups(), 4)),
+        # the chain rule through the unit vectors, robot, laser and plane columns side by side
+        dr = np.einsum("ski,skic->skc", unit, dx[:, 1:] - dx[:, :1]).reshape(4 * s, -1)
+        jac = {ROBOT: dr[:, :k], self.spots.laser: dr[:, k:k + l],
+               self.spots.plane: self.spots.plane_columns(dr[:, k + l:], self.row_group),
                self.radius: -np.ones((4 * s, 1))}
         return r, jac
 

@@ -28,6 +28,7 @@ import numpy as np
 from ..measurements import Measurements
 from ..model import RobotModel
 from ..rig import STATIONS, Rig, beam_lines, laser_direction_local
+from ..transforms import norm
 from .base import Block, Null, State, perpendicular_basis, skew
 
 LASER = "laser"
@@ -79,6 +80,9 @@ class BeamSpots:
         self.basis = np.stack((self.ea, self.eb), axis=1)
         self.time_h = np.nan_to_num(meas.time_s, nan=0.0) / 3600.0
         self.m = m
+        # each set's station points are the means of these two poses (S, 5); each set's measuring normal
+        self._first, self._second = self.index[:, :, 0].copy(), self.index[:, :, 1].copy()
+        self.set_normals = self.n0_group[self.group[self.index[:, 0, 0]]]
         self.laser, self.plane = self._make_blocks()
         #: (M, k, 3) rows onto which the robot-parameter Jacobian of the spots is projected as it is
         #: computed (a constraint that needs only in-plane components sets it, e.g. the table geometry),
@@ -162,7 +166,7 @@ class BeamSpots:
         """Each pose's plane normal n (M, 3) for plane values pv (M, 3), and |n_raw| (M, 1) of the
         tilted normal n_raw = n0 + tilt_a ea + tilt_b eb before it is made unit."""
         n_raw = self.n0 + pv[:, :1] * self.ea + pv[:, 1:2] * self.eb
-        n_norm = np.linalg.norm(n_raw, axis=1, keepdims=True)
+        n_norm = norm(n_raw, keepdims=True)
         return n_raw / n_norm, n_norm
 
     def _laser_columns(self, r, t, cx, sx, cy, sy, size: int) -> np.ndarray:
@@ -269,19 +273,29 @@ class BeamSpots:
         """Per set and station, the mean of the two poses' spots: X (S, 5, 3), dX/drobot (S, 5, 3, K),
         dX/dlaser (S, 5, 3, L), dX/dplane (S, 5, 3, 3) (w.r.t. the set's own plane group), and the
         set's fixed measuring normal (S, 3)."""
+        x, dx, (k, l), normal = self.station_derivatives(state)
+        if dx is None:
+            return x, None, None, None, normal
+        return x, dx[..., :k], dx[..., k:k + l], dx[..., k + l:], normal
+
+    def station_derivatives(self, state: State):
+        """`station_points` with the three derivatives side by side: X (S, 5, 3), dX/d(robot, laser,
+        plane) (S, 5, 3, K + L + 3) or None, the sizes (K, L), and the measuring normal (S, 3)."""
         c, d_r, d_l, d_p, _ = self.evaluate(state)
-        idx = self.index
-        x = 0.5 * (c[idx[:, :, 0]] + c[idx[:, :, 1]])
+        first, second = self._first, self._second
+        x = 0.5 * (c[first] + c[second])
         # angles are measured about the group's fixed starting normal: the points lie in the current
         # plane, tilted from it by ~1e-3 rad at most, which changes an angle only to second order,
         # and keeps the Jacobian exact (no derivative through the measuring normal)
-        normal = self.n0_group[self.group[idx[:, 0, 0]]]
+        normal = self.set_normals
         if d_r is None:
-            return x, None, None, None, normal
-        dx_r = 0.5 * (d_r[idx[:, :, 0]] + d_r[idx[:, :, 1]])
-        dx_l = 0.5 * (d_l[idx[:, :, 0]] + d_l[idx[:, :, 1]])
-        dx_p = 0.5 * (d_p[idx[:, :, 0]] + d_p[idx[:, :, 1]])
-        return x, dx_r, dx_l, dx_p, normal
+            return x, None, (0, 0), normal
+        d = np.concatenate((d_r, d_l, d_p), axis=2)
+        return x, 0.5 * (d[first] + d[second]), (d_r.shape[2], d_l.shape[2]), normal
+
+    def spot_state(self) -> State:
+        """The nominal robot with every block at its starting value, spots only (no Jacobian)."""
+        return State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
 
     def set_groups(self) -> np.ndarray:
         """Plane group of each set (S,)."""

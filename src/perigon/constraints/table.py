@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rig import Rig
-from ..transforms import cross
+from ..transforms import cross, norm
 from .base import ROBOT, Block, Method, Option, State, relative_nulls
 from .pec import indexing_block
 from .radius import FREE_RADIUS, radius_block
@@ -120,7 +120,7 @@ class TableGeometry:
         """In-plane table axes e1', e2' (M, 3) for current normals n, with w = e1 - (e1.n) n and |w|."""
         e1 = self.e1
         w = e1 - np.einsum("mi,mi->m", e1, n)[:, None] * n
-        wn = np.linalg.norm(w, axis=1, keepdims=True)
+        wn = norm(w, keepdims=True)
         a1 = w / wn
         a2 = cross(n, a1)
         return a1, a2, w, wn
