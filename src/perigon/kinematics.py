@@ -616,10 +616,16 @@ def _param_jacobian_block_dh(chain: _Chain, f: np.ndarray, out: np.ndarray) -> N
 
 def joint_jacobian(convention: str, params: np.ndarray, q: np.ndarray,
                    frames: np.ndarray | None = None) -> np.ndarray:
-    """Geometric joint Jacobian (N, 6, n): flange linear velocity [mm/rad] and angular velocity [rad/rad]."""
+    """Geometric joint Jacobian (N, 6, n): flange linear velocity [mm/rad] and angular velocity [rad/rad].
+    A batch of up to `MEMO_MAX_N` configurations takes its link frames from the memo (`_memo`)."""
     chain = _chain(convention, params)
     q = _joint_vectors(q, chain.n)
     n = chain.n
+    if frames is None and 1 < q.shape[0] <= MEMO_MAX_N:
+        entry = _memo(chain, q)
+        if entry.frames is None:
+            entry.frames = _frames(chain, q)
+        frames = entry.frames.transpose(0, 2, 3, 1)
     out = np.empty((q.shape[0], 6, n))
     for sl, f in _frame_blocks(chain, q, frames):
         joints = f[:n] if chain.convention == "dh" else f[1:n + 1]   # frame whose z is joint j's axis

@@ -50,9 +50,9 @@ class BeamSpots:
         self.laser_free, self.plane_free, self.drift = laser_free, plane_free, drift
         m = len(meas)
         # reading correction: the spot sits at (u, v) from the PSD centre, in nominal PSD axes
-        axes = {(p, k): rig.psd_axes(p, k) for p in range(len(rig.placements)) for k in STATIONS}
-        eu = np.array([axes[(int(p), STATIONS[int(k)])][0] for p, k in zip(meas.placement, meas.station)])
-        ev = np.array([axes[(int(p), STATIONS[int(k)])][1] for p, k in zip(meas.placement, meas.station)])
+        axes = np.array([[rig.psd_axes(p, k)[:2] for k in STATIONS] for p in range(len(rig.placements))])
+        at = axes[meas.placement.astype(int), meas.station.astype(int)]                  # (M, 2, 3): u, v
+        eu, ev = at[:, 0], at[:, 1]
         self.correction = meas.uv[:, :1] * eu + meas.uv[:, 1:] * ev
         centers = np.array([pl.center for pl in rig.placements])
         self.c0 = centers[meas.placement]
@@ -88,6 +88,7 @@ class BeamSpots:
         #: computed (a constraint that needs only in-plane components sets it, e.g. the table geometry),
         #: so that the full (M, 3, K) array of a long session is never made; None: all three components
         self.robot_rows: np.ndarray | None = None
+        self._spot_state: State | None = None
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
@@ -125,6 +126,12 @@ class BeamSpots:
     def evaluate(self, state: State):
         """(C (M,3), dC/drobot (M,3,K) or None, dC/dlaser (M,3,L) or None, dC/dplane (M,3,3) or None,
         the current plane normals n (M, 3))."""
+        return self.evaluate_with_tilts(state)[:5]
+
+    def evaluate_with_tilts(self, state: State):
+        """`evaluate`'s five, and the derivatives of the normals n with respect to their plane's two
+        tilts, dn/d(tilt a, tilt b) (M, 2, 3) [1/rad] (None without Jacobian); once per evaluation
+        (kept in the state's cache for every constraint on these spots)."""
         key = ("spots", id(self))
         if key in state.cache:
             return state.cache[key]
@@ -149,12 +156,13 @@ class BeamSpots:
         t = (pv[:, 2] - np.einsum("mi,mi->m", n, b - self.c0)) / nu
         spot = b + t[:, None] * u
         c = spot - self.correction
-        out = (c, None, None, None, n)
+        out = (c, None, None, None, n, None)
         if jac:
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
             d_robot = self._robot_jacobian(state, proj, skew(spot - p))
             d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(r, t, cx, sx, cy, sy, len(lv)))
-            out = (c, d_robot, d_laser, self._plane_columns(u, nu, n, n_norm, spot), n)
+            dn = self._tilt_derivatives(n, n_norm)
+            out = (c, d_robot, d_laser, self._plane_columns(u, nu, dn, spot), n, dn)
         state.cache[key] = out
         return out
 
@@ -190,15 +198,18 @@ class BeamSpots:
             dl[:, :, 5] = dl[:, :, 3] * self.time_h[:, None]
         return dl
 
-    def _plane_columns(self, u, nu, n, n_norm, spot) -> np.ndarray:
+    def _tilt_derivatives(self, n: np.ndarray, n_norm: np.ndarray) -> np.ndarray:
+        """(M, 2, 3) dn/d(tilt a, tilt b) = (I - n n^T) (ea, eb) / |n_raw| [1/rad] of unit normals n (M, 3)."""
+        ne = np.einsum("mki,mi->mk", self.basis, n)
+        return (self.basis - ne[:, :, None] * n[:, None, :]) / n_norm[:, :, None]
+
+    def _plane_columns(self, u, nu, dn, spot) -> np.ndarray:
         """(M, 3, 3) derivative of the spots [mm] with respect to their plane's two tilts [rad] and offset
-        [mm]: dP/dh = u / (n.u); dP/dn = -u (P - c0)^T / (n.u); dn/da = (I - n n^T) ea / |n_raw|."""
+        [mm]: dP/dh = u / (n.u); dP/dn = -u (P - c0)^T / (n.u), through dn (M, 2, 3) = dn/d(tilts)."""
         d_plane = np.empty((self.m, 3, 3))
         d_plane[:, :, 2] = u / nu[:, None]
-        rel = spot - self.c0
-        for col, e in ((0, self.ea), (1, self.eb)):
-            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_norm
-            d_plane[:, :, col] = -u * (np.einsum("mi,mi->m", rel, dn) / nu)[:, None]
+        along = np.einsum("mki,mi->mk", dn, spot - self.c0) / nu[:, None]             # (M, 2)
+        np.multiply(-u[:, :, None], along[:, None, :], out=d_plane[:, :, :2])
         return d_plane
 
     def _robot_jacobian(self, state: State, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
@@ -221,7 +232,8 @@ class BeamSpots:
         """(M, 3, n) derivative of each model spot [mm] with respect to the pose's joint angles [rad],
         at the laser's and planes' starting values: how a joint-angle error (the robot's
         repeatability) moves the spot in the PSD plane."""
-        state = State(robot=robot, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
+        state = self.spot_state() if robot is self.nominal else \
+            State(robot=robot, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
         c, _, _, _, n = self.evaluate(state)
         frames = robot.fk(self.q)
         r, p = frames[:, :3, :3], frames[:, :3, 3]
@@ -236,19 +248,15 @@ class BeamSpots:
         """(M, 2, 2) covariance [mm^2] of each model spot in the plane basis (ea, eb) of its group: the
         joint noise of one approach to the pose through `joint_sensitivity`, plus the PSD's reading
         noise on each axis."""
-        sens = self.joint_sensitivity(robot)
-        basis = np.stack((self.ea_group[self.group], self.eb_group[self.group]), axis=1)     # (M, 2, 3)
-        s2 = np.einsum("mai,min->man", basis, sens)
+        s2 = np.einsum("mai,min->man", self.basis, self.joint_sensitivity(robot))
         return joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", s2, s2) + psd_sigma_mm ** 2 * np.eye(2)[None]
 
     def station_covariance(self, noise) -> np.ndarray:
         """(S, 5, 3, 3) covariance [mm^2] of each station point (the mean of its two poses' spots),
         from the nominal robot and the rig's [noise] (see `spot_covariance`), in base-frame axes."""
         c2 = self.spot_covariance(self.nominal, noise.joint_sigma_rad, noise.psd_sigma_mm)
-        basis = np.stack((self.ea_group[self.group], self.eb_group[self.group]), axis=1)      # (M, 2, 3)
-        c3 = np.einsum("mai,mab,mbj->mij", basis, c2, basis)
-        idx = self.index
-        return 0.25 * (c3[idx[:, :, 0]] + c3[idx[:, :, 1]])
+        c3 = np.einsum("mai,mab,mbj->mij", self.basis, c2, self.basis)
+        return 0.25 * (c3[self._first] + c3[self._second])
 
     def beam_nulls(self, nominal: RobotModel) -> list[Null]:
         """What no constraint on beam spots can see: a move of the flange along the beam, a turn
@@ -294,8 +302,11 @@ class BeamSpots:
         return x, 0.5 * (d[first] + d[second]), (d_r.shape[2], d_l.shape[2]), normal
 
     def spot_state(self) -> State:
-        """The nominal robot with every block at its starting value, spots only (no Jacobian)."""
-        return State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
+        """The nominal robot with every block at its starting value, spots only (no Jacobian): one
+        state, kept, so that the weights of the constraints on these spots evaluate them once."""
+        if self._spot_state is None:
+            self._spot_state = State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
+        return self._spot_state
 
     def set_groups(self) -> np.ndarray:
         """Plane group of each set (S,)."""

@@ -117,16 +117,18 @@ class TableGeometry:
 
     # ------------------------------------------------------------------ evaluation
     def _frame(self, n: np.ndarray):
-        """In-plane table axes e1', e2' (M, 3) for current normals n, with w = e1 - (e1.n) n and |w|."""
+        """In-plane table axes e1', e2' (M, 3) for current normals n, with e1.n and |w| (M, 1) of
+        w = e1 - (e1.n) n."""
         e1 = self.e1
-        w = e1 - np.einsum("mi,mi->m", e1, n)[:, None] * n
+        e1n = np.einsum("mi,mi->m", e1, n)[:, None]
+        w = e1 - e1n * n
         wn = norm(w, keepdims=True)
         a1 = w / wn
         a2 = cross(n, a1)
-        return a1, a2, w, wn
+        return a1, a2, e1n, wn
 
     def evaluate(self, state: State):
-        c, d_r, d_l, d_p, n = self.spots.evaluate(state)
+        c, d_r, d_l, d_p, n, dn = self.spots.evaluate_with_tilts(state)
         spots = self.spots
         tv = state.values[self.table].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
         d1 = state.values[self.psd1]
@@ -134,7 +136,7 @@ class TableGeometry:
         eps = state.values[self.indexing]
         pv = spots.plane_values(state)
         h = pv[:, 2]
-        a1, a2, w, wn = self._frame(n)
+        a1, a2, e1n, wn = self._frame(n)
         gamma = tv[:, 2]
         psi = self.phi + gamma + self.cumulative @ eps
         cg, sg = np.cos(gamma), np.sin(gamma)
@@ -154,7 +156,7 @@ class TableGeometry:
         d3 = np.empty((spots.m, 3, n_laser + 11))
         d3[:, :, :n_laser] = d_l
         # plane: the spot moves (d_p) and so do the station points (through n and h)
-        np.subtract(d_p, self._station_plane_columns(n, pv, h, tv, la, lb, a1, wn), out=d3[:, :, n_laser:n_laser + 3])
+        np.subtract(d_p, self._station_plane_columns(n, dn, h, tv, la, lb, a1, e1n, wn), out=d3[:, :, n_laser:n_laser + 3])
         # table block: shifts and the zero angle, per placement
         dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
         dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
@@ -180,22 +182,19 @@ class TableGeometry:
         jac[self.radius] = np.einsum("mai,mik->mak", self.basis, d_radius).reshape(2 * spots.m, -1)
         return r, jac
 
-    def _station_plane_columns(self, n, pv, h, tv, la, lb, a1, wn) -> np.ndarray:
+    def _station_plane_columns(self, n, dn, h, tv, la, lb, a1, e1n, wn) -> np.ndarray:
         """(M, 3, 3) derivative of the station points [mm] with respect to their plane's two tilts [rad]
-        (through the normal n and the in-plane axes it turns) and its offset h along n [mm]."""
-        spots = self.spots
-        dx_p = np.empty((spots.m, 3, 3))
+        (through the normal n, dn (M, 2, 3) = dn/d(tilts), and the in-plane axes it turns) and its offset
+        h along n [mm]."""
+        dx_p = np.empty((self.spots.m, 3, 3))
         dx_p[:, :, 2] = n
-        _, n_raw_norm = spots.normals(pv)
-        coef1 = tv[:, 0] + la
-        coef2 = tv[:, 1] + lb
-        e1n = np.einsum("mi,mi->m", self.e1, n)[:, None]
-        for col, e in ((0, spots.ea), (1, spots.eb)):
-            dn = (e - np.einsum("mi,mi->m", n, e)[:, None] * n) / n_raw_norm
-            dw = -np.einsum("mi,mi->m", self.e1, dn)[:, None] * n - e1n * dn
-            da1 = (dw - np.einsum("mi,mi->m", a1, dw)[:, None] * a1) / wn
-            da2 = cross(dn, a1) + cross(n, da1)
-            dx_p[:, :, col] = h[:, None] * dn + coef1[:, None] * da1 + coef2[:, None] * da2
+        n2, a2 = n[:, None, :], a1[:, None, :]
+        dw = -np.einsum("mki,mi->mk", dn, self.e1)[:, :, None] * n2 - e1n[:, :, None] * dn
+        da1 = (dw - np.einsum("mki,mi->mk", dw, a1)[:, :, None] * a2) / wn[:, :, None]
+        da2 = cross(dn, a2) + cross(n2, da1)
+        coef1 = (tv[:, 0] + la)[:, None, None]
+        coef2 = (tv[:, 1] + lb)[:, None, None]
+        dx_p[:, :, :2] = (h[:, None, None] * dn + coef1 * da1 + coef2 * da2).transpose(0, 2, 1)
         return dx_p
 
 
