@@ -68,13 +68,15 @@ def skew(v: np.ndarray) -> np.ndarray:
     return out
 
 
+#: the components (y, z, x) and (z, x, y) of a vector: (u x v)_i = u_j v_k - u_k v_j for (i, j, k) cyclic
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """u x v along the last axis (shapes broadcast)."""
-    out = np.empty(np.broadcast_shapes(np.shape(u), np.shape(v)))
-    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
-    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
-    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    return out
+    """u x v along the last axis (shapes broadcast): all three components at once (four gathers, two
+    products and a difference), with no pass per component."""
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    return u[..., _NEXT] * v[..., _AFTER] - u[..., _AFTER] * v[..., _NEXT]
 
 
 def norm(v: np.ndarray, keepdims: bool = False) -> np.ndarray:

@@ -71,6 +71,23 @@ class State:
         return self.robot.param_jacobian(q)
 
 
+class GroupColumns:
+    """Per-row derivatives (R, w) with respect to the w unknowns of each row's own group (a plane, a
+    table placement) -> the block Jacobian (R, w * groups), zero elsewhere; the positions are
+    computed once, for rows whose groups do not change."""
+
+    def __init__(self, row_group: np.ndarray, width: int, n_groups: int):
+        rows = row_group.shape[0]
+        self.shape = (rows, width * n_groups)
+        cols = width * np.asarray(row_group)[:, None] + np.arange(width)
+        self.flat = (np.arange(rows)[:, None] * self.shape[1] + cols).ravel()
+
+    def __call__(self, d_rows: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.shape)
+        out.put(self.flat, d_rows)
+        return out
+
+
 def starting_values(blocks: list[Block]) -> dict[Block, np.ndarray]:
     """Every block at its starting value."""
     return {b: b.x0 for b in blocks}

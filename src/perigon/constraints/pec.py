@@ -94,7 +94,7 @@ class PecAngles:
         self.n_sets = spots.index.shape[0]
         self.indexing = indexing_block(indexing_free)
         _, ga, gb, _ = self._angles(spots.spot_state(), gradients=True)
-        self.row_group = np.repeat(spots.set_groups(), 4)           # plane group of each row
+        self.plane_columns = spots.plane_scatter(np.repeat(spots.set_groups(), 4))   # each row's plane
         #: (4S, 3) d r / d (eps_AB, eps_BC, eps_CD) of every row (constant, read-only)
         self.indexing_rows = np.tile(np.vstack((-np.eye(3), np.ones((1, 3)))), (self.n_sets, 1))
         self.indexing_rows.setflags(write=False)
@@ -147,7 +147,7 @@ class PecAngles:
         d_b = dx[:, k_to] - dx[:, :1]
         d = (np.einsum("ski,skic->skc", ga, d_a) + np.einsum("ski,skic->skc", gb, d_b)).reshape(4 * s, -1)
         jac = {ROBOT: d[:, :k], self.spots.laser: d[:, k:k + l],
-               self.spots.plane: self.spots.plane_columns(d[:, k + l:], self.row_group)}
+               self.spots.plane: self.plane_columns(d[:, k + l:])}
         jac[self.indexing] = self.indexing_rows
         return r, jac
 

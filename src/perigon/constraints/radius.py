@@ -37,7 +37,7 @@ class RadiusDistances:
         self.radius = radius_block(rig, radius_free)
         self.n_sets = spots.index.shape[0]
         x = spots.station_points(spots.spot_state())[0]
-        self.row_group = np.repeat(spots.set_groups(), 4)           # plane group of each row
+        self.plane_columns = spots.plane_scatter(np.repeat(spots.set_groups(), 4))   # each row's plane
         d = x[:, 1:] - x[:, :1]
         unit = d / np.linalg.norm(d, axis=2, keepdims=True)
         self.whitener = set_whitener(unit, None, spots.station_covariance(rig.noise))
@@ -66,7 +66,7 @@ class RadiusDistances:
         # the chain rule through the unit vectors, robot, laser and plane columns side by side
         dr = np.einsum("ski,skic->skc", unit, dx[:, 1:] - dx[:, :1]).reshape(4 * s, -1)
         jac = {ROBOT: dr[:, :k], self.spots.laser: dr[:, k:k + l],
-               self.spots.plane: self.spots.plane_columns(dr[:, k + l:], self.row_group),
+               self.spots.plane: self.plane_columns(dr[:, k + l:]),
                self.radius: -np.ones((4 * s, 1))}
         return r, jac
 

@@ -29,7 +29,7 @@ from ..measurements import Measurements
 from ..model import RobotModel
 from ..rig import STATIONS, Rig, beam_lines, laser_direction_local
 from ..transforms import norm
-from .base import Block, Null, State, perpendicular_basis, skew
+from .base import Block, GroupColumns, Null, State, perpendicular_basis, skew
 
 LASER = "laser"
 PLANE = "psd_plane"
@@ -273,9 +273,11 @@ class BeamSpots:
 
     def plane_columns(self, d_rows: np.ndarray, row_group: np.ndarray) -> np.ndarray:
         """(R, 3) derivatives w.r.t. each row's own plane -> (R, 3 * n_groups) block Jacobian."""
-        out = np.zeros((d_rows.shape[0], 3 * self.n_groups))
-        out[np.arange(d_rows.shape[0])[:, None], 3 * row_group[:, None] + np.arange(3)] = d_rows
-        return out
+        return self.plane_scatter(row_group)(d_rows)
+
+    def plane_scatter(self, row_group: np.ndarray) -> GroupColumns:
+        """`plane_columns` for rows of fixed plane groups, its positions computed once."""
+        return GroupColumns(row_group, 3, self.n_groups)
 
     def station_points(self, state: State):
         """Per set and station, the mean of the two poses' spots: X (S, 5, 3), dX/drobot (S, 5, 3, K),

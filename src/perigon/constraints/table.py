@@ -29,7 +29,7 @@ import numpy as np
 
 from ..rig import Rig
 from ..transforms import cross, norm
-from .base import ROBOT, Block, Method, Option, State, relative_nulls
+from .base import ROBOT, Block, GroupColumns, Method, Option, State, relative_nulls
 from .pec import indexing_block
 from .radius import FREE_RADIUS, radius_block
 from .spots import BeamSpots
@@ -68,8 +68,8 @@ class TableGeometry:
         self.cumulative = _CUMULATIVE[self.station]                                          # (M, 3)
         self.o_mask = self.is_o[:, None].astype(float)          # (M, 1): 1 at station O, else 0
         self.ring_mask = 1.0 - self.o_mask                      # 1 at stations A..D
-        self.row_group = np.repeat(spots.group, 2)              # plane group of each row
-        self.row_place = np.repeat(self.place, 2)               # table placement of each row
+        self.plane_columns = spots.plane_scatter(np.repeat(spots.group, 2))             # each row's plane
+        self.table_columns = GroupColumns(np.repeat(self.place, 2), 3, self.n_places)    # and placement
         cov = spots.spot_covariance(nominal, rig.noise.joint_sigma_rad, rig.noise.psd_sigma_mm)
         chol = np.linalg.cholesky(cov)
         self.whitener = np.linalg.inv(chol)                                                   # (M, 2, 2)
@@ -174,8 +174,8 @@ class TableGeometry:
         np.multiply(-dpsi[:, :, None], self.cumulative[:, None, :], out=d3[:, :, n_laser + 8:])
         rows = np.einsum("mai,mik->mak", self.basis, d3).reshape(2 * spots.m, -1)
         jac = {ROBOT: d_r.reshape(2 * spots.m, -1), spots.laser: rows[:, :n_laser],
-               spots.plane: spots.plane_columns(rows[:, n_laser:n_laser + 3], self.row_group),
-               self.table: _placement_columns(rows[:, n_laser + 3:n_laser + 6], self.row_place, self.n_places),
+               spots.plane: self.plane_columns(rows[:, n_laser:n_laser + 3]),
+               self.table: self.table_columns(rows[:, n_laser + 3:n_laser + 6]),
                self.psd1: rows[:, n_laser + 6:n_laser + 8], self.indexing: rows[:, n_laser + 8:]}
         # radius (stations A..D): one column, projected on its own
         d_radius = -(ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None]
@@ -196,13 +196,6 @@ class TableGeometry:
         coef2 = (tv[:, 1] + lb)[:, None, None]
         dx_p[:, :, :2] = (h[:, None, None] * dn + coef1 * da1 + coef2 * da2).transpose(0, 2, 1)
         return dx_p
-
-
-def _placement_columns(d_rows: np.ndarray, row_place: np.ndarray, n_places: int) -> np.ndarray:
-    """(R, 3) derivatives w.r.t. each row's own table placement -> (R, 3 * n_places) block Jacobian."""
-    out = np.zeros((d_rows.shape[0], 3 * n_places))
-    out[np.arange(d_rows.shape[0])[:, None], 3 * row_place[:, None] + np.arange(3)] = d_rows
-    return out
 
 
 # ---------------------------------------------------------------------- the method: combined
