@@ -228,6 +228,9 @@ class Problem:
         self._unit_sigma = bool(np.all(self.sigma == 1.0))
         self._last: tuple | None = None
         self._robot_last: tuple | None = None
+        #: (x bytes, the state cache) of the last evaluation, if it was of residuals only (its
+        #: constraints' intermediate values: O(m) numbers, never a Jacobian)
+        self._carried: tuple | None = None
 
     def name_of(self, block) -> str:
         """The display name of a Block (``ROBOT`` for the robot)."""
@@ -290,8 +293,14 @@ class Problem:
     def _evaluate(self, x: np.ndarray, jacobian: bool, whiten: bool,
                   robot_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
         vals = self.state_values(x)
+        # a Jacobian asked for where the residuals were just evaluated (the solver's accepted points)
+        # starts from what that evaluation's constraints kept in its cache (spots, station points)
+        key = np.asarray(x, dtype=float).tobytes()
+        carried = self._carried
+        cache = carried[1] if carried is not None and carried[0] == key else {}
+        self._carried = None if jacobian else (key, cache)
         state = State(robot=self._robot_model(vals[ROBOT]), values=vals, want_jacobian=jacobian,
-                      robot_jacobian=robot_jacobian)
+                      robot_jacobian=robot_jacobian, cache=cache)
         r = np.empty(self.m)
         jac = np.zeros((self.m, self.n)) if jacobian else None
         for c, rows in zip(self.constraints, self.row_slices):

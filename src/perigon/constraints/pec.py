@@ -42,6 +42,8 @@ def indexing_errors(values: np.ndarray) -> np.ndarray:
 
 K_FROM = np.array([1, 2, 3, 4])
 K_TO = np.array([2, 3, 4, 1])
+#: the stations at the ends of the four angles' legs: the from-stations, then the to-stations
+_LEGS = np.concatenate((K_FROM, K_TO))
 
 
 def set_whitener(grad_from: np.ndarray, grad_to: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -114,24 +116,24 @@ class PecAngles:
 
     def _angles(self, state: State, gradients: bool):
         """theta (S, 4), d theta / d X_from and d X_to (S, 4, 3) each (None without ``gradients``), and
-        the station points' data (`BeamSpots.station_derivatives`)."""
+        the station points' data (`BeamSpots.station_derivatives`). The angles and in-plane legs are
+        kept in the state's cache (a Jacobian asked for where the residuals were just evaluated
+        starts from them)."""
         pts = self.spots.station_derivatives(state)
-        x, m = pts[0], pts[3]
-        o = x[:, 0]
-        a = x[:, K_FROM] - o[:, None]
-        b = x[:, K_TO] - o[:, None]
-        mm = m[:, None, :]
-        a_p = a - np.einsum("ski,ski->sk", a, np.broadcast_to(mm, a.shape))[..., None] * mm
-        b_p = b - np.einsum("ski,ski->sk", b, np.broadcast_to(mm, b.shape))[..., None] * mm
-        ab = cross(a_p, b_p)
-        theta = np.arctan2(np.einsum("ski,ski->sk", ab, np.broadcast_to(mm, ab.shape)),
-                           np.einsum("ski,ski->sk", a_p, b_p))
+        key = ("pec angles", id(self))
+        hit = state.cache.get(key)
+        if hit is None:
+            x, m = pts[0], pts[3]
+            legs = x[:, _LEGS] - x[:, :1]                  # (S, 8, 3): X_from - X_O, then X_to - X_O
+            legs -= np.einsum("ski,si->sk", legs, m)[..., None] * m[:, None, :]    # in-plane parts
+            a_p, b_p = legs[:, :4], legs[:, 4:]
+            theta = np.arctan2(np.einsum("ski,si->sk", cross(a_p, b_p), m), np.einsum("ski,ski->sk", a_p, b_p))
+            hit = state.cache[key] = (theta, legs, m)
+        theta, legs, m = hit
         if not gradients:
             return theta, None, None, pts
-        mb = np.broadcast_to(mm, a_p.shape)
-        ga = -cross(mb, a_p) / np.einsum("ski,ski->sk", a_p, a_p)[..., None]
-        gb = cross(mb, b_p) / np.einsum("ski,ski->sk", b_p, b_p)[..., None]
-        return theta, ga, gb, pts
+        g = cross(m[:, None, :], legs) / np.einsum("ski,ski->sk", legs, legs)[..., None]
+        return theta, -g[:, :4], g[:, 4:], pts
 
     def evaluate(self, state: State):
         theta, ga, gb, (x, dx, (k, l), _) = self._angles(state, state.want_jacobian)

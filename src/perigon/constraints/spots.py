@@ -22,6 +22,7 @@ unless freed).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,6 +36,21 @@ LASER = "laser"
 PLANE = "psd_plane"
 #: poses per block of the robot-parameter Jacobian (bounds the memory of a long session)
 JACOBIAN_BLOCK = 4096
+
+
+class _SpotPoints(NamedTuple):
+    """One evaluation's spots and the intermediate values their Jacobian reuses (poses M)."""
+
+    c: np.ndarray           # (M, 3) model spot less the PSD reading [mm]
+    spot: np.ndarray        # (M, 3) where the beam meets the plane [mm]
+    r: np.ndarray           # (M, 3, 3) flange rotations
+    p: np.ndarray           # (M, 3) flange positions [mm]
+    u: np.ndarray           # (M, 3) beam directions
+    tilt_trig: tuple        # cos tx, sin tx, cos ty, sin ty of the laser tilts (floats, or (M,) with drift)
+    n: np.ndarray           # (M, 3) plane normals
+    n_norm: np.ndarray      # (M, 1) |n_raw|
+    nu: np.ndarray          # (M,) n.u
+    t: np.ndarray           # (M,) beam parameter of the spot [mm]
 
 
 class BeamSpots:
@@ -132,10 +148,28 @@ class BeamSpots:
         """`evaluate`'s five, and the derivatives of the normals n with respect to their plane's two
         tilts, dn/d(tilt a, tilt b) (M, 2, 3) [1/rad] (None without Jacobian); once per evaluation
         (kept in the state's cache for every constraint on these spots)."""
-        key = ("spots", id(self))
+        key = ("spots", id(self), state.want_jacobian, state.robot_jacobian)
         if key in state.cache:
             return state.cache[key]
-        jac = state.want_jacobian
+        pts = self._points(state)
+        out = (pts.c, None, None, None, pts.n, None)
+        if state.want_jacobian:
+            n, u, nu, spot = pts.n, pts.u, pts.nu, pts.spot
+            proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
+            d_robot = self._robot_jacobian(state, proj, skew(spot - pts.p))
+            d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(pts, state.values[self.laser].size))
+            dn = self._tilt_derivatives(n, pts.n_norm)
+            out = (pts.c, d_robot, d_laser, self._plane_columns(u, nu, dn, spot), n, dn)
+        state.cache[key] = out
+        return out
+
+    def _points(self, state: State) -> "_SpotPoints":
+        """The spots and what their Jacobian reuses, at the state's values (kept in its cache: a
+        Jacobian asked for where the residuals were just evaluated starts from them)."""
+        key = ("spot points", id(self))
+        hit = state.cache.get(key)
+        if hit is not None:
+            return hit
         lv = state.values[self.laser]
         ox, oy, tx, ty = lv[:4]
         frames = state.robot.fk(self.q)
@@ -155,16 +189,9 @@ class BeamSpots:
         nu = np.einsum("mi,mi->m", n, u)
         t = (pv[:, 2] - np.einsum("mi,mi->m", n, b - self.c0)) / nu
         spot = b + t[:, None] * u
-        c = spot - self.correction
-        out = (c, None, None, None, n, None)
-        if jac:
-            proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
-            d_robot = self._robot_jacobian(state, proj, skew(spot - p))
-            d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(r, t, cx, sx, cy, sy, len(lv)))
-            dn = self._tilt_derivatives(n, n_norm)
-            out = (c, d_robot, d_laser, self._plane_columns(u, nu, dn, spot), n, dn)
-        state.cache[key] = out
-        return out
+        pts = _SpotPoints(spot - self.correction, spot, r, p, u, (cx, sx, cy, sy), n, n_norm, nu, t)
+        state.cache[key] = pts
+        return pts
 
     def plane_values(self, state: State) -> np.ndarray:
         """(M, 3) each pose's plane block values: tilt a, tilt b [rad], offset [mm]."""
@@ -177,9 +204,11 @@ class BeamSpots:
         n_norm = norm(n_raw, keepdims=True)
         return n_raw / n_norm, n_norm
 
-    def _laser_columns(self, r, t, cx, sx, cy, sy, size: int) -> np.ndarray:
+    def _laser_columns(self, pts: "_SpotPoints", size: int) -> np.ndarray:
         """(M, 3, L) derivative of the beam point at the spot's beam parameter t [mm] with respect to
         the laser block (ox, oy [mm], tx, ty [rad], drifts [rad/h]), before the projection onto the plane."""
+        r, t = pts.r, pts.t
+        cx, sx, cy, sy = pts.tilt_trig
         dl = np.zeros((self.m, 3, size))
         dl[:, :, 0] = r[:, :, 0]
         dl[:, :, 1] = r[:, :, 1]

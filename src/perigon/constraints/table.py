@@ -25,6 +25,8 @@ stacking them beside the spots would count each measurement several times and mi
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..rig import Rig
@@ -128,35 +130,20 @@ class TableGeometry:
         return a1, a2, e1n, wn
 
     def evaluate(self, state: State):
-        c, d_r, d_l, d_p, n, dn = self.spots.evaluate_with_tilts(state)
-        spots = self.spots
-        tv = state.values[self.table].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
-        d1 = state.values[self.psd1]
-        radius = state.values[self.radius][0]
-        eps = state.values[self.indexing]
-        pv = spots.plane_values(state)
-        h = pv[:, 2]
-        a1, a2, e1n, wn = self._frame(n)
-        gamma = tv[:, 2]
-        psi = self.phi + gamma + self.cumulative @ eps
-        cg, sg = np.cos(gamma), np.sin(gamma)
-        cp, sp = np.cos(psi), np.sin(psi)
-        # local (e1', e2') coefficients of the station point relative to the table centre
-        la = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
-        lb = np.where(self.is_o, d1[0] * sg + d1[1] * cg, radius * sp)
-        centre = self.c0 + h[:, None] * n + tv[:, :1] * a1 + tv[:, 1:2] * a2
-        x = centre + la[:, None] * a1 + lb[:, None] * a2
-        diff = c - x
-        r = np.einsum("mai,mi->ma", self.basis, diff).reshape(-1)
+        st = self._stations(state)
         if not state.want_jacobian:
-            return r, {}
+            return st.r.copy(), {}
+        _, d_r, d_l, d_p, n, dn = self.spots.evaluate_with_tilts(state)
+        spots = self.spots
+        tv, d1, radius, a1, a2 = st.tv, st.d1, st.radius, st.a1, st.a2
+        cg, sg, cp, sp = st.cg, st.sg, st.cp, st.sp
         # d(spot - station point) / d(laser, plane, table, psd1, indexing), side by side (M, 3, k),
         # projected onto the in-plane axes in one pass
         n_laser = d_l.shape[2]
         d3 = np.empty((spots.m, 3, n_laser + 11))
         d3[:, :, :n_laser] = d_l
         # plane: the spot moves (d_p) and so do the station points (through n and h)
-        np.subtract(d_p, self._station_plane_columns(n, dn, h, tv, la, lb, a1, e1n, wn), out=d3[:, :, n_laser:n_laser + 3])
+        np.subtract(d_p, self._station_plane_columns(n, dn, st), out=d3[:, :, n_laser:n_laser + 3])
         # table block: shifts and the zero angle, per placement
         dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
         dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
@@ -180,22 +167,73 @@ class TableGeometry:
         # radius (stations A..D): one column, projected on its own
         d_radius = -(ring * (cp[:, None] * a1 + sp[:, None] * a2))[:, :, None]
         jac[self.radius] = np.einsum("mai,mik->mak", self.basis, d_radius).reshape(2 * spots.m, -1)
-        return r, jac
+        return st.r.copy(), jac
 
-    def _station_plane_columns(self, n, dn, h, tv, la, lb, a1, e1n, wn) -> np.ndarray:
+    def _stations(self, state: State) -> "_Stations":
+        """The residuals and what their Jacobian reuses, at the state's values (kept in its cache: a
+        Jacobian asked for where the residuals were just evaluated starts from them)."""
+        key = ("table stations", id(self))
+        hit = state.cache.get(key)
+        if hit is not None:
+            return hit
+        spots = self.spots
+        spot_out = spots.evaluate(state)
+        c, n = spot_out[0], spot_out[4]
+        tv = state.values[self.table].reshape(-1, 3)[self.place]            # (M, 3): s_a, s_b, gamma
+        d1 = state.values[self.psd1]
+        radius = state.values[self.radius][0]
+        eps = state.values[self.indexing]
+        h = spots.plane_values(state)[:, 2]
+        a1, a2, e1n, wn = self._frame(n)
+        gamma = tv[:, 2]
+        psi = self.phi + gamma + self.cumulative @ eps
+        cg, sg = np.cos(gamma), np.sin(gamma)
+        cp, sp = np.cos(psi), np.sin(psi)
+        # local (e1', e2') coefficients of the station point relative to the table centre
+        la = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
+        lb = np.where(self.is_o, d1[0] * sg + d1[1] * cg, radius * sp)
+        centre = self.c0 + h[:, None] * n + tv[:, :1] * a1 + tv[:, 1:2] * a2
+        x = centre + la[:, None] * a1 + lb[:, None] * a2
+        r = np.einsum("mai,mi->ma", self.basis, c - x).reshape(-1)
+        st = _Stations(r, tv, d1, radius, h, a1, a2, e1n, wn, cg, sg, cp, sp, la, lb)
+        state.cache[key] = st
+        return st
+
+    def _station_plane_columns(self, n, dn, st: "_Stations") -> np.ndarray:
         """(M, 3, 3) derivative of the station points [mm] with respect to their plane's two tilts [rad]
         (through the normal n, dn (M, 2, 3) = dn/d(tilts), and the in-plane axes it turns) and its offset
         h along n [mm]."""
         dx_p = np.empty((self.spots.m, 3, 3))
         dx_p[:, :, 2] = n
+        a1 = st.a1
         n2, a2 = n[:, None, :], a1[:, None, :]
-        dw = -np.einsum("mki,mi->mk", dn, self.e1)[:, :, None] * n2 - e1n[:, :, None] * dn
-        da1 = (dw - np.einsum("mki,mi->mk", dw, a1)[:, :, None] * a2) / wn[:, :, None]
+        dw = -np.einsum("mki,mi->mk", dn, self.e1)[:, :, None] * n2 - st.e1n[:, :, None] * dn
+        da1 = (dw - np.einsum("mki,mi->mk", dw, a1)[:, :, None] * a2) / st.wn[:, :, None]
         da2 = cross(dn, a2) + cross(n2, da1)
-        coef1 = (tv[:, 0] + la)[:, None, None]
-        coef2 = (tv[:, 1] + lb)[:, None, None]
-        dx_p[:, :, :2] = (h[:, None, None] * dn + coef1 * da1 + coef2 * da2).transpose(0, 2, 1)
+        coef1 = (st.tv[:, 0] + st.la)[:, None, None]
+        coef2 = (st.tv[:, 1] + st.lb)[:, None, None]
+        dx_p[:, :, :2] = (st.h[:, None, None] * dn + coef1 * da1 + coef2 * da2).transpose(0, 2, 1)
         return dx_p
+
+
+class _Stations(NamedTuple):
+    """One evaluation's table residuals and the intermediate values their Jacobian reuses (poses M)."""
+
+    r: np.ndarray           # (2M,) in-plane residuals [mm], not whitened
+    tv: np.ndarray          # (M, 3) each pose's placement: s_a, s_b [mm], gamma [rad]
+    d1: np.ndarray          # (2,) PSD1 offset [mm]
+    radius: float           # plate radius [mm]
+    h: np.ndarray           # (M,) plane offsets [mm]
+    a1: np.ndarray          # (M, 3) in-plane table axis e1'
+    a2: np.ndarray          # (M, 3) e2' = n x e1'
+    e1n: np.ndarray         # (M, 1) e1.n
+    wn: np.ndarray          # (M, 1) |e1 - (e1.n) n|
+    cg: np.ndarray          # (M,) cos, sin of the zero angle gamma
+    sg: np.ndarray
+    cp: np.ndarray          # (M,) cos, sin of the station angle psi
+    sp: np.ndarray
+    la: np.ndarray          # (M,) station point's local coefficients along e1', e2' [mm]
+    lb: np.ndarray
 
 
 # ---------------------------------------------------------------------- the method: combined
