@@ -76,7 +76,7 @@ class _Chain:
 def _build_chain(convention: str, params: np.ndarray) -> _Chain:
     params = params.copy()
     params.setflags(write=False)
-    factors, joints = [], []
+    factors, joints = [], []                           # factors: the 4x4 entries, row by row, flat
     for a, alpha, d, theta, beta in params.tolist():   # Python floats: NumPy scalars are far slower
         ca, sa, cb, sb = math.cos(alpha), math.sin(alpha), math.cos(beta), math.sin(beta)
         r00, r02 = cb, sb                              # Rx(alpha) Ry(beta), written out
@@ -86,14 +86,14 @@ def _build_chain(convention: str, params: np.ndarray) -> _Chain:
             tx, ty, tz = a, 0.0, d
         else:                                          # (a, 0, 0) + d r[:, 2]
             tx, ty, tz = a + d * r02, 0.0 + d * r12, 0.0 + d * r22
-        factors.append(((r00, 0.0, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), (0.0, 0.0, 0.0, 1.0)))
+        factors += (r00, 0.0, r02, tx, r10, r11, r12, ty, r20, r21, r22, tz, 0.0, 0.0, 0.0, 1.0)
         joints.append((theta, a, d, beta == 0.0, r11, r21, r00, r10, r20, r02, r12, r22))
     factors = np.array(factors, dtype=float).reshape(params.shape[0], 4, 4)
     factors.setflags(write=False)
     theta = params[:, THETA:THETA + 1]
     links, columns, levers = _screws(convention, params.shape[0])
     beta = params[:, BETA:BETA + 1]
-    has_beta = bool(np.any(beta))
+    has_beta = not all(j[3] for j in joints)           # some beta is not zero (or is nan)
     return _Chain(convention, params.shape[0], params, -theta, -0.5 * theta, factors, tuple(joints),
                   links, columns, levers, np.cos(beta) if has_beta else None, np.sin(beta) if has_beta else None,
                   tuple((j[0], j[1], j[2], j[4], j[5]) for j in joints)
