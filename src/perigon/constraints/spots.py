@@ -105,6 +105,7 @@ class BeamSpots:
         #: so that the full (M, 3, K) array of a long session is never made; None: all three components
         self.robot_rows: np.ndarray | None = None
         self._spot_state: State | None = None
+        self._plane_memo: list | None = None
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
@@ -158,7 +159,7 @@ class BeamSpots:
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
             d_robot = self._robot_jacobian(state, proj, skew(spot - pts.p))
             d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(pts, state.values[self.laser].size))
-            dn = self._tilt_derivatives(n, pts.n_norm)
+            dn = self._plane_geometry(state, tilts=True)[3]
             out = (pts.c, d_robot, d_laser, self._plane_columns(u, nu, dn, spot), n, dn)
         state.cache[key] = out
         return out
@@ -184,8 +185,7 @@ class BeamSpots:
             cx, sx, cy, sy = math.cos(tx), math.sin(tx), math.cos(ty), math.sin(ty)
             u = np.einsum("mij,j->mi", r, np.array((sy * cx, -sx, cy * cx)))
         b = p + r @ np.array([ox, oy, 0.0])
-        pv = self.plane_values(state)
-        n, n_norm = self.normals(pv)
+        pv, n, n_norm, _ = self._plane_geometry(state, tilts=False)
         nu = np.einsum("mi,mi->m", n, u)
         t = (pv[:, 2] - np.einsum("mi,mi->m", n, b - self.c0)) / nu
         spot = b + t[:, None] * u
@@ -203,6 +203,24 @@ class BeamSpots:
         n_raw = self.n0 + pv[:, :1] * self.ea + pv[:, 1:2] * self.eb
         n_norm = norm(n_raw, keepdims=True)
         return n_raw / n_norm, n_norm
+
+    def _plane_geometry(self, state: State, tilts: bool) -> tuple:
+        """Each pose's plane values pv (M, 3), normal n (M, 3), |n_raw| (M, 1) and, with ``tilts``,
+        dn/d(tilts) (M, 2, 3) (else None): functions of the plane block's values alone, the last ones
+        kept (read-only): a solve that holds the planes, or evaluates the Jacobian where it has just
+        evaluated the residuals, asks for the same again."""
+        values = state.values[self.plane]
+        key = values.tobytes()
+        memo = self._plane_memo
+        if memo is None or memo[0] != key:
+            pv = values.reshape(-1, 3)[self.group]
+            memo = self._plane_memo = [key, pv, *self.normals(pv), None]
+            for a in memo[1:4]:
+                a.setflags(write=False)
+        if tilts and memo[4] is None:
+            memo[4] = self._tilt_derivatives(memo[2], memo[3])
+            memo[4].setflags(write=False)
+        return tuple(memo[1:])
 
     def _laser_columns(self, pts: "_SpotPoints", size: int) -> np.ndarray:
         """(M, 3, L) derivative of the beam point at the spot's beam parameter t [mm] with respect to

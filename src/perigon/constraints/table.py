@@ -79,6 +79,7 @@ class TableGeometry:
         self.table, self.psd1 = self._make_blocks()
         self.radius = radius_block(rig, radius_free)
         self.indexing = indexing_block(indexing_free)
+        self._frame_memo: list | None = None
 
     # ------------------------------------------------------------------ blocks
     def blocks(self) -> list[Block]:
@@ -118,16 +119,32 @@ class TableGeometry:
         return rows
 
     # ------------------------------------------------------------------ evaluation
-    def _frame(self, n: np.ndarray):
-        """In-plane table axes e1', e2' (M, 3) for current normals n, with e1.n and |w| (M, 1) of
-        w = e1 - (e1.n) n."""
-        e1 = self.e1
-        e1n = np.einsum("mi,mi->m", e1, n)[:, None]
-        w = e1 - e1n * n
-        wn = norm(w, keepdims=True)
-        a1 = w / wn
-        a2 = cross(n, a1)
-        return a1, a2, e1n, wn
+    def _frame(self, state: State, n: np.ndarray, dn: np.ndarray | None = None) -> tuple:
+        """In-plane table axes e1', e2' (M, 3) for the current normals n, e1.n and |w| (M, 1) of
+        w = e1 - (e1.n) n, and, given dn (M, 2, 3) = dn/d(tilts), the axes' derivatives
+        (de1', de2') / d(tilts) (M, 2, 3) each (else None): functions of the plane block's values
+        alone, the last ones kept (read-only), as the spots keep their normals."""
+        key = state.values[self.spots.plane].tobytes()
+        memo = self._frame_memo
+        if memo is None or memo[0] != key:
+            e1 = self.e1
+            e1n = np.einsum("mi,mi->m", e1, n)[:, None]
+            w = e1 - e1n * n
+            wn = norm(w, keepdims=True)
+            a1 = w / wn
+            memo = self._frame_memo = [key, a1, cross(n, a1), e1n, wn, None]
+            for a in memo[1:5]:
+                a.setflags(write=False)
+        if dn is not None and memo[5] is None:
+            a1, e1n, wn = memo[1], memo[3], memo[4]
+            n2, a2 = n[:, None, :], a1[:, None, :]
+            dw = -np.einsum("mki,mi->mk", dn, self.e1)[:, :, None] * n2 - e1n[:, :, None] * dn
+            da1 = (dw - np.einsum("mki,mi->mk", dw, a1)[:, :, None] * a2) / wn[:, :, None]
+            da2 = cross(dn, a2) + cross(n2, da1)
+            da1.setflags(write=False)
+            da2.setflags(write=False)
+            memo[5] = (da1, da2)
+        return tuple(memo[1:5]) + (memo[5],)
 
     def evaluate(self, state: State):
         st = self._stations(state)
@@ -143,7 +160,7 @@ class TableGeometry:
         d3 = np.empty((spots.m, 3, n_laser + 11))
         d3[:, :, :n_laser] = d_l
         # plane: the spot moves (d_p) and so do the station points (through n and h)
-        np.subtract(d_p, self._station_plane_columns(n, dn, st), out=d3[:, :, n_laser:n_laser + 3])
+        np.subtract(d_p, self._station_plane_columns(state, n, dn, st), out=d3[:, :, n_laser:n_laser + 3])
         # table block: shifts and the zero angle, per placement
         dla_dg = np.where(self.is_o, -d1[0] * sg - d1[1] * cg, -radius * sp)
         dlb_dg = np.where(self.is_o, d1[0] * cg - d1[1] * sg, radius * cp)
@@ -184,7 +201,7 @@ class TableGeometry:
         radius = state.values[self.radius][0]
         eps = state.values[self.indexing]
         h = spots.plane_values(state)[:, 2]
-        a1, a2, e1n, wn = self._frame(n)
+        a1, a2 = self._frame(state, n)[:2]
         gamma = tv[:, 2]
         psi = self.phi + gamma + self.cumulative @ eps
         cg, sg = np.cos(gamma), np.sin(gamma)
@@ -195,21 +212,17 @@ class TableGeometry:
         centre = self.c0 + h[:, None] * n + tv[:, :1] * a1 + tv[:, 1:2] * a2
         x = centre + la[:, None] * a1 + lb[:, None] * a2
         r = np.einsum("mai,mi->ma", self.basis, c - x).reshape(-1)
-        st = _Stations(r, tv, d1, radius, h, a1, a2, e1n, wn, cg, sg, cp, sp, la, lb)
+        st = _Stations(r, tv, d1, radius, h, a1, a2, cg, sg, cp, sp, la, lb)
         state.cache[key] = st
         return st
 
-    def _station_plane_columns(self, n, dn, st: "_Stations") -> np.ndarray:
+    def _station_plane_columns(self, state: State, n, dn, st: "_Stations") -> np.ndarray:
         """(M, 3, 3) derivative of the station points [mm] with respect to their plane's two tilts [rad]
         (through the normal n, dn (M, 2, 3) = dn/d(tilts), and the in-plane axes it turns) and its offset
         h along n [mm]."""
         dx_p = np.empty((self.spots.m, 3, 3))
         dx_p[:, :, 2] = n
-        a1 = st.a1
-        n2, a2 = n[:, None, :], a1[:, None, :]
-        dw = -np.einsum("mki,mi->mk", dn, self.e1)[:, :, None] * n2 - st.e1n[:, :, None] * dn
-        da1 = (dw - np.einsum("mki,mi->mk", dw, a1)[:, :, None] * a2) / st.wn[:, :, None]
-        da2 = cross(dn, a2) + cross(n2, da1)
+        da1, da2 = self._frame(state, n, dn)[4]
         coef1 = (st.tv[:, 0] + st.la)[:, None, None]
         coef2 = (st.tv[:, 1] + st.lb)[:, None, None]
         dx_p[:, :, :2] = (st.h[:, None, None] * dn + coef1 * da1 + coef2 * da2).transpose(0, 2, 1)
@@ -226,8 +239,6 @@ class _Stations(NamedTuple):
     h: np.ndarray           # (M,) plane offsets [mm]
     a1: np.ndarray          # (M, 3) in-plane table axis e1'
     a2: np.ndarray          # (M, 3) e2' = n x e1'
-    e1n: np.ndarray         # (M, 1) e1.n
-    wn: np.ndarray          # (M, 1) |e1 - (e1.n) n|
     cg: np.ndarray          # (M,) cos, sin of the zero angle gamma
     sg: np.ndarray
     cp: np.ndarray          # (M,) cos, sin of the station angle psi
