@@ -28,7 +28,7 @@ import numpy as np
 
 from ..measurements import Measurements
 from ..model import RobotModel
-from ..rig import STATIONS, Rig, beam_lines, laser_direction_local
+from ..rig import STATIONS, Rig, beam_lines
 from ..transforms import norm
 from .base import Block, GroupColumns, Null, State, perpendicular_basis, skew
 
@@ -281,15 +281,12 @@ class BeamSpots:
         repeatability) moves the spot in the PSD plane."""
         state = self.spot_state() if robot is self.nominal else \
             State(robot=robot, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
-        c, _, _, _, n = self.evaluate(state)
-        frames = robot.fk(self.q)
-        r, p = frames[:, :3, :3], frames[:, :3, 3]
-        u = np.einsum("mij,j->mi", r, laser_direction_local(self.rig.laser_tilt))
-        nu = np.einsum("mi,mi->m", n, u)
+        pts = self._points(state)           # the beam at the laser's starting values (the rig's tilt)
+        u, n, nu = pts.u, pts.n, pts.nu
         proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]
-        spot = c + self.correction
+        spot = pts.c + self.correction
         jq = robot.joint_jacobian(self.q)
-        return proj @ (jq[:, :3] - skew(spot - p) @ jq[:, 3:])
+        return proj @ (jq[:, :3] - skew(spot - pts.p) @ jq[:, 3:])
 
     def spot_covariance(self, robot: RobotModel, joint_sigma_rad: float, psd_sigma_mm: float) -> np.ndarray:
         """(M, 2, 2) covariance [mm^2] of each model spot in the plane basis (ea, eb) of its group: the
