@@ -174,3 +174,39 @@ def test_robot_block_jacobian_uses_every_parameter_column():
     assert problem.names[: 5 * 6] == NOMINAL.param_names()
     assert ROBOT in problem.offsets and problem.offsets[ROBOT] == 0
     assert math.isclose(problem.typical[problem.names.index("a1")], 0.1)
+
+
+@pytest.mark.parametrize("method", ["pec", "radius", "tracker", "combined"])
+def test_kept_intermediates_give_the_fresh_evaluation(method):
+    """What an evaluation keeps for the next (the residual-only evaluation's spots, stations and
+    angles for a Jacobian at the same point; the normals and table frame of the last plane values)
+    gives the very numbers a fresh problem computes, along a solver-like sequence of points."""
+    rng = np.random.default_rng(5)
+    cands = default_candidates(NOMINAL)
+    kept = Problem(NOMINAL, build_constraints(method, SESSION), cands)
+    x0 = perturbed(kept, rng)
+    x1 = x0.copy()
+    x1[kept.robot.size:] += 0.5 * kept.typical[kept.robot.size:] * rng.normal(size=kept.n - kept.robot.size)
+    steps = [(x0, False, True), (x0, True, True), (x1, False, True), (x1, True, False), (x0, False, True),
+             (x1, True, True), (x0, True, True)]
+    for x, jacobian, robot_jacobian in steps:
+        fresh = Problem(NOMINAL, build_constraints(method, SESSION), cands)
+        r_kept, j_kept = kept.evaluate(x, jacobian=jacobian, robot_jacobian=robot_jacobian)
+        r_new, j_new = fresh.evaluate(x, jacobian=jacobian, robot_jacobian=robot_jacobian)
+        assert np.array_equal(r_kept, r_new)
+        assert (j_kept is None) == (j_new is None)
+        if jacobian:
+            assert np.array_equal(j_kept, j_new)
+
+
+def test_group_columns_scatter_each_row_into_its_group():
+    from perigon.constraints.base import GroupColumns
+
+    rng = np.random.default_rng(2)
+    group = rng.integers(0, 4, 9)
+    d = rng.normal(size=(9, 3))
+    ref = np.zeros((9, 12))
+    np.put_along_axis(ref, 3 * group[:, None] + np.arange(3), d, axis=1)
+    scatter = GroupColumns(group, 3, 4)
+    assert np.array_equal(scatter(d), ref)
+    assert np.array_equal(scatter(np.asfortranarray(d)), ref)       # any memory layout of the rows

@@ -453,6 +453,21 @@ def test_memo_gives_what_the_kinematics_compute(convention, monkeypatch):
     assert not np.allclose(kin.param_jacobian(convention, params, q)[3], fresh_pj[3])
 
 
+@pytest.mark.parametrize("convention", CONVENTIONS)
+def test_joint_jacobian_from_the_memos_frames_is_the_computed_one(convention, monkeypatch):
+    """A small batch's joint Jacobian takes its link frames from the memo (filled by `forward` or
+    by itself): bit for bit what the blocked path computes."""
+    rng = np.random.default_rng([RNG_SEED, 30, CONVENTIONS.index(convention)])
+    params = random_params(rng)
+    q = rng.uniform(-np.pi, np.pi, (37, 6))
+    with monkeypatch.context() as m:
+        m.setattr(kin, "MEMO_MAX_N", 0)
+        fresh = kin.joint_jacobian(convention, params, q)
+    np.testing.assert_array_equal(kin.joint_jacobian(convention, params, q), fresh)     # fills the memo
+    kin.forward(convention, params, q)
+    np.testing.assert_array_equal(kin.joint_jacobian(convention, params, q.copy()), fresh)
+
+
 # ----------------------------------------------------------------------------------------------
 # inverse kinematics
 # ----------------------------------------------------------------------------------------------
