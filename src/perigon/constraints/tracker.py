@@ -100,19 +100,29 @@ class TrackerPositions:
         """Tracker-to-base rotation and translation for block values."""
         return rx(values[0]) @ ry(values[1]) @ rz(values[2]) @ self.r0, self.t0 + values[3:]
 
-    def evaluate(self, state: State):
-        v = state.values[self.frame_block]
-        tool = state.values[self.tool]
-        rot, trans = self.frame(v)
+    def _positions(self, state: State) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The residuals (3N,) [mm], the flange rotations (N, 3, 3) and the reflector's levers
+        R t (N, 3) [mm] at the state's values (kept in its cache for these points: a Jacobian asked
+        for where the residuals were just evaluated starts from them)."""
+        key = ("tracker", id(self))
+        hit = state.cache.get(key)
+        if hit is not None and hit[0] is self.points:
+            return hit[1:]
+        rot, trans = self.frame(state.values[self.frame_block])
         world = self.points.xyz @ rot.T + trans
-        robot = state.robot
-        frames = robot.fk(self.points.q)
+        frames = state.robot.fk(self.points.q)
         rf = frames[:, :3, :3]
-        lever = rf @ tool
+        lever = rf @ state.values[self.tool]
         p = frames[:, :3, 3] + lever
         r = (world - p).reshape(-1)
+        state.cache[key] = (self.points, r, rf, lever)
+        return r, rf, lever
+
+    def evaluate(self, state: State):
+        r, rf, lever = self._positions(state)
         if not state.want_jacobian:
-            return r, {}
+            return r.copy(), {}
+        v = state.values[self.frame_block]
         jr = state.param_jacobian(self.points.q)
         d_robot = -(jr[:, :3] - skew(lever) @ jr[:, 3:]).reshape(3 * len(self.points), jr.shape[2])
         a, b, c = rx(v[0]), ry(v[1]), rz(v[2])
@@ -122,7 +132,7 @@ class TrackerPositions:
         for k, dr in enumerate(d_rots):
             d_frame[:, :, k] = self.points.xyz @ dr.T
         d_frame[:, :, 3:] = np.eye(3)[None]
-        return r, {ROBOT: d_robot, self.frame_block: d_frame.reshape(-1, 6), self.tool: (-rf).reshape(-1, 3)}
+        return r.copy(), {ROBOT: d_robot, self.frame_block: d_frame.reshape(-1, 6), self.tool: (-rf).reshape(-1, 3)}
 
 
 # ---------------------------------------------------------------------- the method
