@@ -295,10 +295,10 @@ class Problem:
         vals = self.state_values(x)
         # a Jacobian asked for where the residuals were just evaluated (the solver's accepted points)
         # starts from what that evaluation's constraints kept in its cache (spots, station points)
-        key = np.asarray(x, dtype=float).tobytes()
+        x_key = np.asarray(x, dtype=float).tobytes()
         carried = self._carried
-        cache = carried[1] if carried is not None and carried[0] == key else {}
-        self._carried = None if jacobian else (key, cache)
+        cache = carried[1] if carried is not None and carried[0] == x_key else {}
+        self._carried = None if jacobian else (x_key, cache)
         state = State(robot=self._robot_model(vals[ROBOT]), values=vals, want_jacobian=jacobian,
                       robot_jacobian=robot_jacobian, cache=cache)
         r = np.empty(self.m)

@@ -213,7 +213,7 @@ class BeamSpots:
         key = values.tobytes()
         memo = self._plane_memo
         if memo is None or memo[0] != key:
-            pv = values.reshape(-1, 3)[self.group]
+            pv = self.plane_values(state)
             memo = self._plane_memo = [key, pv, *self.normals(pv), None]
             for a in memo[1:4]:
                 a.setflags(write=False)
@@ -344,8 +344,12 @@ class BeamSpots:
         normal = self.set_normals
         if d_r is None:
             return x, None, (0, 0), normal
-        d = np.concatenate((d_r, d_l, d_p), axis=2)
-        return x, 0.5 * (d[first] + d[second]), (d_r.shape[2], d_l.shape[2]), normal
+        k, l = d_r.shape[2], d_l.shape[2]
+        dx = np.empty(x.shape + (k + l + 3,))
+        for d, cols in ((d_r, slice(0, k)), (d_l, slice(k, k + l)), (d_p, slice(k + l, None))):
+            np.add(d[first], d[second], out=dx[..., cols])     # no joined (M, 3, K + L + 3) copy first
+        dx *= 0.5
+        return x, dx, (k, l), normal
 
     def spot_state(self) -> State:
         """The nominal robot with every block at its starting value, spots only (no Jacobian): one
