@@ -157,7 +157,7 @@ class BeamSpots:
         if state.want_jacobian:
             n, u, nu, spot = pts.n, pts.u, pts.nu, pts.spot
             proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]   # (M,3,3)
-            d_robot = self._robot_jacobian(state, proj, skew(spot - pts.p))
+            d_robot = self._robot_jacobian(state, proj, spot - pts.p)
             d_laser = np.einsum("mij,mjk->mik", proj, self._laser_columns(pts, state.values[self.laser].size))
             dn = self._plane_geometry(state, tilts=True)[3]
             out = (pts.c, d_robot, d_laser, self._plane_columns(u, nu, dn, spot), n, dn)
@@ -259,16 +259,19 @@ class BeamSpots:
         np.multiply(-u[:, :, None], along[:, None, :], out=d_plane[:, :, :2])
         return d_plane
 
-    def _robot_jacobian(self, state: State, proj: np.ndarray, lever: np.ndarray) -> np.ndarray:
+    def _robot_jacobian(self, state: State, proj: np.ndarray, arm: np.ndarray) -> np.ndarray:
         """(M, 3, K) derivative of the spots with respect to the robot parameters (or (M, k, K) onto
-        ``robot_rows``), proj (J_p - [spot - p]x J_w), computed over blocks of poses so that the (N, 6, K) parameter
-        Jacobian of a long session (thousands of sets) never exists whole."""
-        k = state.robot.vector().size if state.robot_jacobian else 0
+        ``robot_rows``), proj (J_p - [arm]x J_w) with arm = spot - flange (M, 3) [mm], computed over
+        blocks of poses so that the (N, 6, K) parameter Jacobian of a long session (thousands of
+        sets) never exists whole; (M, ., 0) where the robot is held."""
+        rows = 3 if self.robot_rows is None else self.robot_rows.shape[1]
+        if not state.robot_jacobian:
+            return np.empty((self.m, rows, 0))
+        k = state.robot.vector().size
         if self.robot_rows is not None:
             proj = self.robot_rows @ proj
-        out = np.empty((self.m, proj.shape[1], k))
-        if k == 0:
-            return out
+        lever = skew(arm)
+        out = np.empty((self.m, rows, k))
         for start in range(0, self.m, JACOBIAN_BLOCK):
             sl = slice(start, min(start + JACOBIAN_BLOCK, self.m))
             jr = state.param_jacobian(self.q[sl])                                    # (B, 6, K)
