@@ -684,15 +684,21 @@ def test_ik_memo_answers_only_what_the_seed_cannot_change(monkeypatch):
     np.testing.assert_array_equal(again.q, first.q)
     again.q[:] = 0.0
     np.testing.assert_array_equal(kin.inverse("dh", params, target, q0, limits, seed=7).q, fresh.q)
+    _check_memo_where_restarts_draw(monkeypatch, params, target, q0, limits, slice(None, None, 3))
+
+
+def _check_memo_where_restarts_draw(monkeypatch, params, target, q0, limits, rows):
+    """With the ``rows`` of the targets out of reach (the restarts draw random starts), another
+    seed is computed anew and the same seed gives the kept answer."""
     far = target.copy()
-    far[::3, :3, 3] += 5000.0                                  # unreachable: the restarts draw
+    far[rows, :3, 3] += 5000.0
     a = kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2)
     b = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
     with monkeypatch.context() as m:
         m.setattr(kin, "IK_MEMO_MAX_N", 0)
         b_fresh = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
     np.testing.assert_array_equal(b.q, b_fresh.q)
-    assert not np.array_equal(a.q[::3], b.q[::3])
+    assert not np.array_equal(a.q[rows], b.q[rows])
     np.testing.assert_array_equal(kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2).q, a.q)
 
 
@@ -712,16 +718,7 @@ def test_ik_memo_keeps_one_pose_answers_by_the_same_rule(monkeypatch):
         fresh = kin.inverse("dh", params, target, q0, limits, seed=7)
     assert first.success.all()
     np.testing.assert_array_equal(kin.inverse("dh", params, target, q0, limits, seed=7).q, fresh.q)
-    far = target.copy()
-    far[0, :3, 3] += 5000.0                                    # unreachable: the restarts draw
-    a = kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2)
-    b = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
-    with monkeypatch.context() as m:
-        m.setattr(kin, "IK_MEMO_MAX_N", 0)
-        b_fresh = kin.inverse("dh", params, far, q0, limits, seed=2, restarts=2)
-    np.testing.assert_array_equal(b.q, b_fresh.q)
-    assert not np.array_equal(a.q, b.q)
-    np.testing.assert_array_equal(kin.inverse("dh", params, far, q0, limits, seed=1, restarts=2).q, a.q)
+    _check_memo_where_restarts_draw(monkeypatch, params, target, q0, limits, slice(0, 1))
 
 
 @pytest.mark.parametrize("convention", CONVENTIONS)
