@@ -298,9 +298,11 @@ class Problem:
         # a Jacobian asked for where the residuals were just evaluated (the solver's accepted points)
         # starts from what that evaluation's constraints kept in its cache (spots, station points)
         x_key = np.asarray(x, dtype=float).tobytes()
-        carried = self._carried
+        carried, self._carried = self._carried, None
         cache = carried[1] if carried is not None and carried[0] == x_key else {}
-        self._carried = None if jacobian else (x_key, cache)
+        del carried                     # an unused earlier one is not held through this evaluation
+        if not jacobian:
+            self._carried = (x_key, cache)
         state = State(robot=self._robot_model(vals[ROBOT]), values=vals, want_jacobian=jacobian,
                       robot_jacobian=robot_jacobian, cache=cache)
         r = np.empty(self.m)
