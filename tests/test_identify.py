@@ -257,6 +257,28 @@ def test_the_solver_runs_the_iteration_least_squares_lm_runs():
     assert status == 0          # the second start runs out of evaluations: said as least_squares says it
 
 
+@pytest.mark.parametrize("method", ["pec", "combined", "tracker"])
+def test_a_jacobian_over_some_columns_is_those_columns_of_the_whole(noisy, method):
+    """``evaluate(columns=...)`` assembles only the asked columns (a long session's solve never makes
+    the whole (m, n) matrix): the same numbers, to the last bit, as the whole Jacobian's columns,
+    evaluated afresh or from the kept last evaluation, with and without the robot's columns."""
+    _, ses = noisy
+    problem = Problem(NOMINAL, build_constraints(method, ses), default_candidates(NOMINAL))
+    x = problem.x0 + 0.3 * problem.typical * np.random.default_rng(8).standard_normal(problem.n)
+    rng = np.random.default_rng(9)
+    columns = np.sort(rng.choice(problem.n, size=problem.n // 2, replace=False))
+    for robot_jacobian in (True, False):
+        problem._last = None
+        r_part, j_part = problem.evaluate(x, robot_jacobian=robot_jacobian, columns=columns)
+        r_all, j_all = problem.evaluate(x, robot_jacobian=robot_jacobian)
+        np.testing.assert_array_equal(r_part, r_all)
+        np.testing.assert_array_equal(j_part, j_all[:, columns])
+        out = np.full((problem.m, columns.size), np.nan)
+        _, kept = problem.evaluate(x, robot_jacobian=robot_jacobian, columns=columns, out=out)
+        assert kept is out
+        np.testing.assert_array_equal(out, j_all[:, columns])
+
+
 def test_parse_params():
     assert parse_params("auto", NOMINAL) == ("auto", None)
     mode, names = parse_params("paper", NOMINAL)

@@ -267,13 +267,16 @@ class Problem:
         return None
 
     def evaluate(self, x: np.ndarray, jacobian: bool = True, whiten: bool = True,
-                 robot_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+                 robot_jacobian: bool = True, columns: np.ndarray | None = None,
+                 out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """Whitened residuals (m,) and Jacobian (m, n) w.r.t. every element of every block
         (``robot_jacobian=False``: the robot's columns left zero, for a solve that holds the robot).
 
         A constraint whose rows are correlated in small groups (a pose's two in-plane components)
         whitens them itself through its ``whiten`` method; the others are divided by ``sigma()``.
-        ``whiten=False``: each constraint's raw rows, in its own unit.
+        ``whiten=False``: each constraint's raw rows, in its own unit. ``columns`` (p,) ascending
+        column indices: the Jacobian holds only those (m, p), written into ``out`` if given, so that
+        a solve over a few columns of a long session never makes the whole (m, n) matrix.
 
         The last evaluation of a small problem is kept (copies are handed out): a calibration asks
         for the same point twice in a row (the selection at the solver's start, then the solver)."""
@@ -286,14 +289,17 @@ class Problem:
                 jac = last[2].copy()
                 if not robot_jacobian:
                     jac[:, :self.robot.size] = 0.0
+                if columns is not None:
+                    jac = np.take(jac, columns, axis=1, out=out)
             return last[1].copy(), jac
-        r, jac = self._evaluate(x, jacobian, whiten, robot_jacobian)
-        if self.m * self.n <= MEMO_ELEMENTS:
+        r, jac = self._evaluate(x, jacobian, whiten, robot_jacobian, columns, out)
+        if columns is None and self.m * self.n <= MEMO_ELEMENTS:
             self._last = (key, r.copy(), None if jac is None else jac.copy(), robot_jacobian)
         return r, jac
 
-    def _evaluate(self, x: np.ndarray, jacobian: bool, whiten: bool,
-                  robot_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    def _evaluate(self, x: np.ndarray, jacobian: bool, whiten: bool, robot_jacobian: bool,
+                  columns: np.ndarray | None = None,
+                  out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         vals = self.state_values(x)
         # a Jacobian asked for where the residuals were just evaluated (the solver's accepted points)
         # starts from what that evaluation's constraints kept in its cache (spots, station points)
@@ -306,7 +312,14 @@ class Problem:
         state = State(robot=self._robot_model(vals[ROBOT]), values=vals, want_jacobian=jacobian,
                       robot_jacobian=robot_jacobian, cache=cache)
         r = np.empty(self.m)
-        jac = np.zeros((self.m, self.n)) if jacobian else None
+        jac = place = None
+        if jacobian and columns is None:
+            jac = np.zeros((self.m, self.n))
+        elif jacobian:
+            jac = np.empty((self.m, len(columns))) if out is None else out
+            jac[...] = 0.0
+            place = np.full(self.n, -1)                 # each problem column's place in ``columns``
+            place[columns] = np.arange(len(columns))
         for c, rows in zip(self.constraints, self.row_slices):
             rc, jc = c.evaluate(state)
             own = whiten and hasattr(c, "whiten")
@@ -315,7 +328,15 @@ class Problem:
                 part = jac[rows]
                 for key, block_jac in jc.items():
                     o = 0 if key is ROBOT or key == ROBOT else self._offset[id(key)]
-                    part[:, o:o + block_jac.shape[1]] = block_jac
+                    if place is None:
+                        part[:, o:o + block_jac.shape[1]] = block_jac
+                        continue
+                    to = place[o:o + block_jac.shape[1]]
+                    kept = to >= 0
+                    if to.size and kept.all():
+                        part[:, to[0]:to[-1] + 1] = block_jac
+                    elif kept.any():
+                        part[:, to[kept]] = block_jac[:, kept]
                 if own:             # whitening is linear and acts on each column alone: all blocks at once
                     part[...] = c.whiten(part)
         if whiten and not self._unit_sigma:
@@ -683,10 +704,9 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         key = z.tobytes()
         if cache.get("key") != key or cache.get("j") is None:
             cache.pop("j", None)                        # the previous Jacobian is not needed any more
-            r, j_full = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free)
             j = np.empty((problem.m + pri.size, idx.size))
-            np.take(j_full, idx, axis=1, out=j[:problem.m])
-            del j_full
+            r, _ = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free, columns=idx,
+                                    out=j[:problem.m])
             j[:problem.m] *= s[None, :]
             if loss != "linear":
                 j[:problem.m] *= robust_residuals(r, loss, f_scale)[1][:, None]
@@ -702,9 +722,8 @@ def solve(problem: Problem, free: np.ndarray, *, x0: np.ndarray | None = None, l
         units (robust-weighted with ``robust``), and the data residuals, at z; from the Jacobian the
         solver last asked for when it was at z, so that no second m-row matrix is made."""
         if cache.get("key") != z.tobytes() or cache.get("j") is None or (loss != "linear" and not robust):
-            r, j_full = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free)
-            jz = j_full[:, idx] * s[None, :]
-            del j_full
+            r, jz = problem.evaluate(full(z), jacobian=True, robot_jacobian=robot_free, columns=idx)
+            jz *= s[None, :]
             if robust and loss != "linear":
                 jz *= robust_residuals(r, loss, f_scale)[1][:, None]
         else:
