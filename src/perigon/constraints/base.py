@@ -17,6 +17,8 @@ hold. Methods are listed in perigon.registry, one line each.
 """
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -69,6 +71,22 @@ class State:
         if not self.robot_jacobian:
             return np.zeros((q.shape[0], 6, 0))
         return self.robot.param_jacobian(q)
+
+
+def kept_per_state(name: str):
+    """Decorator of a constraint's method ``f(self, state)``: computed once per evaluation state and
+    kept in its cache under (name, this object), so that a Jacobian asked for where the residuals
+    were just evaluated (the problem hands the residual evaluation's cache on) starts from them."""
+    def decorate(fn):
+        @functools.wraps(fn)
+        def kept(self, state: State):
+            key = (name, id(self))
+            hit = state.cache.get(key)
+            if hit is None:
+                hit = state.cache[key] = fn(self, state)
+            return hit
+        return kept
+    return decorate
 
 
 class GroupColumns:

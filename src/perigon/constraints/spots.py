@@ -30,7 +30,7 @@ from ..measurements import Measurements
 from ..model import RobotModel
 from ..rig import STATIONS, Rig, beam_lines
 from ..transforms import norm
-from .base import Block, GroupColumns, Null, State, perpendicular_basis, skew
+from .base import Block, GroupColumns, Null, State, kept_per_state, perpendicular_basis, skew, starting_values
 
 LASER = "laser"
 PLANE = "psd_plane"
@@ -164,13 +164,9 @@ class BeamSpots:
         state.cache[key] = out
         return out
 
+    @kept_per_state("spot points")
     def _points(self, state: State) -> "_SpotPoints":
-        """The spots and what their Jacobian reuses, at the state's values (kept in its cache: a
-        Jacobian asked for where the residuals were just evaluated starts from them)."""
-        key = ("spot points", id(self))
-        hit = state.cache.get(key)
-        if hit is not None:
-            return hit
+        """The spots and what their Jacobian reuses, at the state's values."""
         lv = state.values[self.laser]
         ox, oy, tx, ty = lv[:4]
         frames = state.robot.fk(self.q)
@@ -189,9 +185,7 @@ class BeamSpots:
         nu = np.einsum("mi,mi->m", n, u)
         t = (pv[:, 2] - np.einsum("mi,mi->m", n, b - self.c0)) / nu
         spot = b + t[:, None] * u
-        pts = _SpotPoints(spot - self.correction, spot, r, p, u, (cx, sx, cy, sy), n, n_norm, nu, t)
-        state.cache[key] = pts
-        return pts
+        return _SpotPoints(spot - self.correction, spot, r, p, u, (cx, sx, cy, sy), n, n_norm, nu, t)
 
     def plane_values(self, state: State) -> np.ndarray:
         """(M, 3) each pose's plane block values: tilt a, tilt b [rad], offset [mm]."""
@@ -283,7 +277,7 @@ class BeamSpots:
         at the laser's and planes' starting values: how a joint-angle error (the robot's
         repeatability) moves the spot in the PSD plane."""
         state = self.spot_state() if robot is self.nominal else \
-            State(robot=robot, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
+            State(robot=robot, values=starting_values(self.blocks()), want_jacobian=False)
         pts = self._points(state)           # the beam at the laser's starting values (the rig's tilt)
         u, n, nu = pts.u, pts.n, pts.nu
         proj = np.eye(3)[None] - u[:, :, None] * n[:, None, :] / nu[:, None, None]
@@ -313,10 +307,6 @@ class BeamSpots:
             return []
         return [Null(shift, shift_what, f"a beam (a line) cannot see it, so any {shift} error stays in every flange position"),
                 Null(turn, turn_what, "a beam (a line) cannot see it")]
-
-    def starting_state(self) -> State:
-        """The nominal robot with every block at its starting value (for fixed noise weights)."""
-        return State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=True)
 
     def plane_columns(self, d_rows: np.ndarray, row_group: np.ndarray) -> np.ndarray:
         """(R, 3) derivatives w.r.t. each row's own plane -> (R, 3 * n_groups) block Jacobian."""
@@ -358,7 +348,7 @@ class BeamSpots:
         """The nominal robot with every block at its starting value, spots only (no Jacobian): one
         state, kept, so that the weights of the constraints on these spots evaluate them once."""
         if self._spot_state is None:
-            self._spot_state = State(robot=self.nominal, values={b: b.x0 for b in self.blocks()}, want_jacobian=False)
+            self._spot_state = State(robot=self.nominal, values=starting_values(self.blocks()), want_jacobian=False)
         return self._spot_state
 
     def set_groups(self) -> np.ndarray:

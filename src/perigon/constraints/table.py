@@ -31,7 +31,7 @@ import numpy as np
 
 from ..rig import Rig
 from ..transforms import cross, norm
-from .base import ROBOT, Block, GroupColumns, Method, Option, State, relative_nulls
+from .base import ROBOT, Block, GroupColumns, Method, Option, State, kept_per_state, relative_nulls
 from .pec import indexing_block
 from .radius import FREE_RADIUS, radius_block
 from .spots import BeamSpots
@@ -186,13 +186,9 @@ class TableGeometry:
         jac[self.radius] = np.einsum("mai,mik->mak", self.basis, d_radius).reshape(2 * spots.m, -1)
         return st.r.copy(), jac
 
+    @kept_per_state("table stations")
     def _stations(self, state: State) -> "_Stations":
-        """The residuals and what their Jacobian reuses, at the state's values (kept in its cache: a
-        Jacobian asked for where the residuals were just evaluated starts from them)."""
-        key = ("table stations", id(self))
-        hit = state.cache.get(key)
-        if hit is not None:
-            return hit
+        """The residuals and what their Jacobian reuses, at the state's values."""
         spots = self.spots
         spot_out = spots.evaluate(state)
         c, n = spot_out[0], spot_out[4]
@@ -212,9 +208,7 @@ class TableGeometry:
         centre = self.c0 + h[:, None] * n + tv[:, :1] * a1 + tv[:, 1:2] * a2
         x = centre + la[:, None] * a1 + lb[:, None] * a2
         r = np.einsum("mai,mi->ma", self.basis, c - x).reshape(-1)
-        st = _Stations(r, tv, d1, radius, h, a1, a2, cg, sg, cp, sp, la, lb)
-        state.cache[key] = st
-        return st
+        return _Stations(r, tv, d1, radius, h, a1, a2, cg, sg, cp, sp, la, lb)
 
     def _station_plane_columns(self, state: State, n, dn, st: "_Stations") -> np.ndarray:
         """(M, 3, 3) derivative of the station points [mm] with respect to their plane's two tilts [rad]
