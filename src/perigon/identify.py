@@ -313,13 +313,14 @@ class Problem:
                       robot_jacobian=robot_jacobian, cache=cache)
         r = np.empty(self.m)
         jac = place = None
-        if jacobian and columns is None:
-            jac = np.zeros((self.m, self.n))
-        elif jacobian:
-            jac = np.empty((self.m, len(columns))) if out is None else out
+        if jacobian:
+            width = self.n if columns is None else len(columns)
+            jac = np.empty((self.m, width)) if out is None else out
             jac[...] = 0.0
-            place = np.full(self.n, -1)                 # each problem column's place in ``columns``
-            place[columns] = np.arange(len(columns))
+            place = np.arange(self.n)                   # each problem column's place in the Jacobian
+            if columns is not None:
+                place = np.full(self.n, -1)
+                place[columns] = np.arange(width)
         for c, rows in zip(self.constraints, self.row_slices):
             rc, jc = c.evaluate(state)
             own = whiten and hasattr(c, "whiten")
@@ -328,9 +329,6 @@ class Problem:
                 part = jac[rows]
                 for key, block_jac in jc.items():
                     o = 0 if key is ROBOT or key == ROBOT else self._offset[id(key)]
-                    if place is None:
-                        part[:, o:o + block_jac.shape[1]] = block_jac
-                        continue
                     to = place[o:o + block_jac.shape[1]]
                     kept = to >= 0
                     if to.size and kept.all():
@@ -833,12 +831,14 @@ def _considered(problem: Problem, x: np.ndarray, idx: np.ndarray, cov: np.ndarra
     consider = [(int(c), float(sd)) for c, sd in consider if sd > 0 and not np.isin(c, idx)]
     if not consider:
         return out
-    r, jac = problem.evaluate(x, jacobian=True)
+    # the free columns and the considered ones only (ascending, as `Problem.evaluate` takes them)
+    cols = np.union1d(idx, [c for c, _ in consider])
+    r, jac = problem.evaluate(x, jacobian=True, columns=cols)
     if loss != "linear":
-        jac = jac * robust_residuals(r, loss, f_scale)[1][:, None]
-    jf = jac[:, idx]
+        jac *= robust_residuals(r, loss, f_scale)[1][:, None]
+    jf = jac[:, np.searchsorted(cols, idx)]
     for col, sd in consider:
-        s = -cov @ (jf.T @ jac[:, col]) / sigma2
+        s = -cov @ (jf.T @ jac[:, np.searchsorted(cols, col)]) / sigma2
         out += sd * sd * np.outer(s, s)
     return out
 
