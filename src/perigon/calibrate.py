@@ -155,7 +155,7 @@ def held_tolerances(problem: Problem, session: Session, free: np.ndarray) -> tup
     """(column, sd) of the held unknowns whose value the user knows only to a tolerance, for
     `identify.solve`'s ``consider``: the plate radius R of every radius block (rig.toml
     table.radius_sd_um) where the method holds it."""
-    sd = float(getattr(session.rig, "radius_sd_mm", 0.0) or 0.0) if session.rig is not None else 0.0
+    sd = session.rig.radius_sd_mm if session.rig is not None else 0.0
     if sd <= 0:
         return ()
     columns = [problem.offsets[problem.name_of(b)] for b in problem.blocks[1:] if b.name == RADIUS]

@@ -27,7 +27,7 @@ from .errors import AcquisitionError, InputError
 from .kinematics import frame_from_z
 from .model import RobotModel
 from .plan import Plan, beam_directions
-from .rig import STATIONS, Rig, laser_direction_local, laser_mount_rotation
+from .rig import STATIONS, Rig, laser_direction_local, laser_mount_rotation, per_station
 
 
 @dataclass(frozen=True)
@@ -56,15 +56,6 @@ def nominal_targets(nominal: RobotModel, rig: Rig, plan: Plan):
     poses[:, :3, :3] = r_flange
     poses[:, :3, 3] = points - s1[:, None] * dirs - r_flange @ local_o
     return poses, moves, dirs, stations, placements
-
-
-def per_station(placements: np.ndarray, stations: np.ndarray, fn) -> np.ndarray:
-    """``fn(placement, station name)`` of every target (placement and station indices (T,) each),
-    stacked (T, ...), computed once per distinct (placement, station): the rig's nominal geometry
-    of a station is the same for every set that visits it."""
-    keys, where = np.unique(placements * len(STATIONS) + stations, return_inverse=True)
-    values = np.array([fn(k // len(STATIONS), STATIONS[k % len(STATIONS)]) for k in keys.tolist()])
-    return values[where.reshape(-1)]
 
 
 def joint_hints(plan: Plan, n_joints: int) -> tuple[np.ndarray, np.ndarray]:

@@ -38,6 +38,15 @@ DEFAULT_PSD_SIGMA_MM = 0.375e-3
 DEFAULT_TRACKER_SIGMA_MM = 0.012
 
 
+def per_station(placements: np.ndarray, stations: np.ndarray, fn) -> np.ndarray:
+    """``fn(placement, station name)`` of every target (placement and station indices (T,) each),
+    stacked (T, ...), computed once per distinct (placement, station): the rig's nominal geometry
+    of a station is the same for every set that visits it."""
+    keys, where = np.unique(placements * len(STATIONS) + stations, return_inverse=True)
+    values = np.array([fn(k // len(STATIONS), STATIONS[k % len(STATIONS)]) for k in keys.tolist()])
+    return values[where.reshape(-1)]
+
+
 @dataclass(frozen=True)
 class RigNoise:
     """The noise the estimator assumes (rig file [noise]; mm and radians here, deg and um in the file).

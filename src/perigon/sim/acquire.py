@@ -23,13 +23,13 @@ from typing import Callable
 import numpy as np
 
 from ..controller import (ServoSettings, commanded_joints, joint_hints, move_along_beam, nominal_targets,
-                          outside_aperture, per_station, pose_one_starts, servo_failed, servo_step, unreachable,
+                          outside_aperture, pose_one_starts, servo_failed, servo_step, unreachable,
                           wrist_flipped)
 from ..errors import AcquisitionError
 from ..measurements import Measurements
 from ..model import RobotModel
 from ..plan import Plan
-from ..rig import STATIONS, Rig
+from ..rig import STATIONS, Rig, per_station
 from .world import World
 
 POSE_DURATION_S = 15.0   # simulated time per recorded pose (move, servo, settle), for drift and time_s
