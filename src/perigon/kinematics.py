@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import lru
+from .transforms import norm
 
 PARAM_KINDS = ("a", "alpha", "d", "theta", "beta")
 LENGTH_KINDS = frozenset({"a", "d"})
@@ -909,12 +910,7 @@ def _pose_error_fn(forward_fn, target, q, length_scale_mm):
     e_pos = target[:, :3, 3] - t[:, :3, 3]
     e_rot = rotation_error(target[:, :3, :3], t[:, :3, :3])
     err = np.concatenate((e_pos, length_scale_mm * e_rot), axis=1)
-    return err, _row_norms(e_pos), _row_norms(e_rot)
-
-
-def _row_norms(x: np.ndarray) -> np.ndarray:
-    """np.linalg.norm(x, axis=1) of a real (N, 3) array, the same sum of squares without its dispatch."""
-    return np.sqrt(np.add.reduce(x * x, axis=1))
+    return err, norm(e_pos), norm(e_rot)
 
 
 def _rotvec_scalar(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple[float, float, float]:
