@@ -74,16 +74,17 @@ class State:
 
 
 def kept_per_state(name: str):
-    """Decorator of a constraint's method ``f(self, state)``: computed once per evaluation state and
-    kept in its cache under (name, this object), so that a Jacobian asked for where the residuals
-    were just evaluated (the problem hands the residual evaluation's cache on) starts from them."""
+    """Decorator of a constraint's method ``f(self, state, *inputs)``: computed once per evaluation
+    state and kept in its cache under (name, this object), so that a Jacobian asked for where the
+    residuals were just evaluated (the problem hands the residual evaluation's cache on) starts from
+    them. ``inputs`` must be functions of the state alone (they are not part of the key)."""
     def decorate(fn):
         @functools.wraps(fn)
-        def kept(self, state: State):
+        def kept(self, state: State, *inputs):
             key = (name, id(self))
             hit = state.cache.get(key)
             if hit is None:
-                hit = state.cache[key] = fn(self, state)
+                hit = state.cache[key] = fn(self, state, *inputs)
             return hit
         return kept
     return decorate

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..rig import Rig
 from ..transforms import cross
-from .base import ROBOT, Block, Method, State, relative_nulls
+from .base import ROBOT, Block, Method, State, kept_per_state, relative_nulls
 from .spots import BeamSpots
 
 INDEXING = "indexing"
@@ -120,20 +120,22 @@ class PecAngles:
         kept in the state's cache (a Jacobian asked for where the residuals were just evaluated
         starts from them)."""
         pts = self.spots.station_derivatives(state)
-        key = ("pec angles", id(self))
-        hit = state.cache.get(key)
-        if hit is None:
-            x, m = pts[0], pts[3]
-            legs = x[:, _LEGS] - x[:, :1]                  # (S, 8, 3): X_from - X_O, then X_to - X_O
-            legs -= np.einsum("ski,si->sk", legs, m)[..., None] * m[:, None, :]    # in-plane parts
-            a_p, b_p = legs[:, :4], legs[:, 4:]
-            theta = np.arctan2(np.einsum("ski,si->sk", cross(a_p, b_p), m), np.einsum("ski,ski->sk", a_p, b_p))
-            hit = state.cache[key] = (theta, legs, m)
-        theta, legs, m = hit
+        theta, legs, m = self._legs(state, pts)
         if not gradients:
             return theta, None, None, pts
         g = cross(m[:, None, :], legs) / np.einsum("ski,ski->sk", legs, legs)[..., None]
         return theta, -g[:, :4], g[:, 4:], pts
+
+    @kept_per_state("pec angles")
+    def _legs(self, state: State, pts) -> tuple:
+        """theta (S, 4), the in-plane legs X_from - X_O, X_to - X_O (S, 8, 3) and the measuring
+        normals (S, 3), from the station points ``pts`` (`BeamSpots.station_derivatives`) of this state."""
+        x, m = pts[0], pts[3]
+        legs = x[:, _LEGS] - x[:, :1]                  # (S, 8, 3): X_from - X_O, then X_to - X_O
+        legs -= np.einsum("ski,si->sk", legs, m)[..., None] * m[:, None, :]    # in-plane parts
+        a_p, b_p = legs[:, :4], legs[:, 4:]
+        theta = np.arctan2(np.einsum("ski,si->sk", cross(a_p, b_p), m), np.einsum("ski,ski->sk", a_p, b_p))
+        return theta, legs, m
 
     def evaluate(self, state: State):
         theta, ga, gb, (x, dx, (k, l), _) = self._angles(state, state.want_jacobian)
