@@ -283,6 +283,24 @@ def test_one_pose_path_agrees_with_the_batch(convention, betas):
     np.testing.assert_allclose(single[7], reference_fk(convention, params, q[7]), atol=1e-10)
 
 
+def test_plain_dh_shortcut_with_axes_is_the_general_scalar_path():
+    """The one-pose shortcut of a standard-DH chain without betas gives the pose and the joint axes
+    (what the one-pose IK's Jacobian is made of) bit for bit as the general scalar loop does."""
+    import dataclasses
+
+    rng = np.random.default_rng(RNG_SEED + 27)
+    params = random_params(rng)
+    params[:, kin.BETA] = 0.0
+    chain = kin._chain("dh", params)
+    general = dataclasses.replace(chain, plain_dh=None)
+    assert chain.plain_dh is not None
+    for q in rng.uniform(-np.pi, np.pi, (20, 6)).tolist():
+        axes, axes_general = [], []
+        assert kin._pose_scalar(chain, q, axes) == kin._pose_scalar(general, q, axes_general)
+        assert axes == axes_general and len(axes) == 6
+        assert kin._pose_scalar(chain, q) == kin._pose_scalar(general, q)
+
+
 def test_one_pose_with_an_infinite_angle_is_nan_not_an_error():
     params = random_params(np.random.default_rng(RNG_SEED + 22))
     q = np.array([0.1, np.inf, 0.2, 0.0, 0.0, 0.0])
@@ -722,13 +740,18 @@ def test_ik_memo_keeps_one_pose_answers_by_the_same_rule(monkeypatch):
 
 
 @pytest.mark.parametrize("convention", CONVENTIONS)
-def test_one_pose_ik_is_the_batch_iteration(convention):
+@pytest.mark.parametrize("betas", ["none", "some"])
+def test_one_pose_ik_is_the_batch_iteration(convention, betas):
     """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here
     the pose twice, so that the batch code runs), so the same answers, successes and iteration
-    counts; an unreachable pose fails both ways after every restart."""
+    counts; an unreachable pose fails both ways after every restart. Without betas a standard-DH
+    chain takes the scalar path's shortcut (`_pose_axes_plain_dh`)."""
     rng = np.random.default_rng([RNG_SEED, 26, CONVENTIONS.index(convention)])
     params = random_params(rng)
     params[::2, kin.BETA] = 0.0
+    if betas == "none":
+        params[:, kin.BETA] = 0.0
+        assert (kin._chain(convention, params).plain_dh is not None) == (convention == "dh")
     limits = np.tile([-3.0, 3.0], (6, 1))
     q_true = rng.uniform(-1.5, 1.5, (8, 6))
     target = kin.forward(convention, params, q_true)

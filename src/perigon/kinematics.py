@@ -344,14 +344,49 @@ def _pose_plain_dh(joints: tuple, q) -> tuple:
     return (r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0)
 
 
+def _pose_axes_plain_dh(joints: tuple, q, axes: list) -> tuple:
+    """`_pose_plain_dh` that also appends each joint's axis and a point on it to ``axes``, as
+    `_pose_scalar` does (the same numbers; the one-pose IK's evaluation of a nominal robot)."""
+    cos, sin = math.cos, math.sin
+    append = axes.append
+    append((0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+    theta, a, d, ca, sa = joints[0]
+    f = q[0] + theta
+    c = cos(f)
+    s = sin(f)
+    r00, r01, r02, px = c, -ca * s, sa * s, a * c
+    r10, r11, r12, py = s, ca * c, -sa * c, a * s
+    r20, r21, r22, pz = 0.0, sa, ca, d
+    for (theta, a, d, ca, sa), qj in zip(joints[1:], q[1:]):
+        append((r02, r12, r22, px, py, pz))
+        f = qj + theta
+        c = cos(f)
+        s = sin(f)
+        u0x = c * r00 + s * r01
+        u1x = c * r01 - s * r00
+        u0y = c * r10 + s * r11
+        u1y = c * r11 - s * r10
+        u0z = c * r20 + s * r21
+        u1z = c * r21 - s * r20
+        px += a * u0x + d * r02
+        py += a * u0y + d * r12
+        pz += a * u0z + d * r22
+        r00, r01, r02 = u0x, ca * u1x + sa * r02, ca * r02 - sa * u1x
+        r10, r11, r12 = u0y, ca * u1y + sa * r12, ca * r12 - sa * u1y
+        r20, r21, r22 = u0z, ca * u1z + sa * r22, ca * r22 - sa * u1z
+    return (r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0)
+
+
 def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
     """Flange pose of one joint vector q (n floats, rad) as 16 floats, row-major 4x4 [mm].
 
     With ``axes`` (a list), appends each joint's axis and a point on it, (ux, uy, uz, ox, oy, oz),
     in world coordinates: what the joint Jacobian needs. Raises ValueError on an infinite angle.
     """
-    if axes is None and chain.plain_dh is not None:
-        return _pose_plain_dh(chain.plain_dh, q)
+    if chain.plain_dh is not None:
+        if axes is None:
+            return _pose_plain_dh(chain.plain_dh, q)
+        return _pose_axes_plain_dh(chain.plain_dh, q, axes)
     cos, sin = math.cos, math.sin
     joints = chain.joints
     theta, a, d, plain, ca, sa = joints[0][:6]
@@ -747,7 +782,10 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
     if target.ndim == 2:
         target = target[None]
     big_n, n = target.shape[0], params.shape[0]
-    q = np.array(np.broadcast_to(np.asarray(q0, dtype=float), (big_n, n)))
+    q = np.asarray(q0, dtype=float)
+    # q is the caller's start, copied (the batch iteration writes into it); broadcast where it is one
+    # joint vector for many poses (the copy by reshape is several microseconds cheaper for one pose)
+    q = q.reshape(1, n).copy() if big_n == 1 and q.shape in ((n,), (1, n)) else np.array(np.broadcast_to(q, (big_n, n)))
     lo = hi = None
     if limits is not None:
         lo, hi = np.asarray(limits, dtype=float).T
@@ -767,7 +805,7 @@ def inverse(convention: str, params: np.ndarray, target: np.ndarray, q0: np.ndar
             lru.touch(_IK_MEMO, key)
             return _copied(hit[1])
     draws: list = []
-    if big_n == 1 and skip is None and np.isfinite(target).all() and np.isfinite(q).all():
+    if big_n == 1 and skip is None and all(map(math.isfinite, target.ravel().tolist() + q[0].tolist())):
         result = _inverse_one(chain, target[0], q[0], lo, hi, tol_mm=tol_mm, tol_rad=tol_rad,
                               max_iter=max_iter, length_scale_mm=length_scale_mm, restarts=restarts,
                               seed=seed, singular_tol=singular_tol, draws=draws)
@@ -945,14 +983,25 @@ def _rotvec_scalar(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple[float, 
     return scale * qx, scale * qy, scale * qz
 
 
+_LAPACK: list = []
+
+
+def _lapack():
+    """SciPy's LAPACK dposv (Cholesky solve) and dgesdd (SVD), imported on first use: called
+    directly, a 6 x 6 system costs a few microseconds, not the ~10 of NumPy's checked wrappers."""
+    if not _LAPACK:
+        from scipy.linalg.lapack import dgesdd, dposv
+        _LAPACK.extend((dposv, dgesdd))
+    return _LAPACK
+
+
 def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, tol_mm: float,
                  tol_rad: float, max_iter: int, length_scale_mm: float, restarts: int, seed: int,
                  singular_tol: float, draws: list | None = None) -> IKResult:
     """`inverse` for one pose: the same damped least squares, steps, restarts and random draws as
     the batch iteration, on Python floats (FK, joint Jacobian and pose error in one pass);
     ``draws`` (a list) gets an entry for every restart that drew a random start."""
-    from scipy.linalg.lapack import dposv         # Cholesky solve of the damped normal matrix
-
+    dposv, dgesdd = _lapack()
     n = chain.n
     scale_len = length_scale_mm
     (t00, t01, t02, tx), (t10, t11, t12, ty), (t20, t21, t22, tz), _ = target.tolist()
@@ -978,7 +1027,8 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
         return err, sqrt(ex * ex + ey * ey + ez * ez), sqrt(wx * wx + wy * wy + wz * wz), rows
 
     def cost(err: tuple) -> float:
-        return sum(e * e for e in err)
+        e0, e1, e2, e3, e4, e5 = err                 # summed in order, as sum() would
+        return e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3 + e4 * e4 + e5 * e5
 
     def solve(q: list) -> tuple[list, int, tuple]:
         lam = 1e-2
@@ -990,19 +1040,20 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
             if e_p < tol_mm and e_r < tol_rad:
                 break
             jt = np.array(rows)                              # J^T, (n, 6)
-            jjt = jt.T @ jt
+            jjt = np.dot(jt.T, jt)                           # = jt.T @ jt, bit for bit, a little cheaper
             diag = jjt.reshape(-1)[::7]
-            floor = 1e-12 * diag.max()                       # see the batch iteration in `inverse`
+            floor = 1e-12 * max(diag.tolist())               # see the batch iteration in `inverse`
             diag += max(lam * lam, floor)
             _, y, info = dposv(jjt, err)
             if info != 0:                                   # not positive definite in rounding
                 y = np.linalg.solve(jjt, err)
             step = (jt @ y).tolist()
-            big = max(abs(v) for v in step)
+            big = max(map(abs, step))
             shrink = min(1.0, 0.3 / max(big, 1e-300))
-            q_new = [qi + shrink * si for qi, si in zip(q, step)]
-            if lo_l is not None:
-                q_new = [min(max(v, lo_j), hi_j) for v, lo_j, hi_j in zip(q_new, lo_l, hi_l)]
+            if lo_l is None:
+                q_new = [qi + shrink * si for qi, si in zip(q, step)]
+            else:                                            # the step, clipped to the limits
+                q_new = [min(max(qi + shrink * si, lo_j), hi_j) for qi, si, lo_j, hi_j in zip(q, step, lo_l, hi_l)]
             state_new = evaluate(q_new)
             c_new = cost(state_new[0])
             if c_new <= c:
@@ -1028,6 +1079,6 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
         if cost(state_b[0]) < cost(state[0]):            # keep a restart's answer only if better
             q, state = q_b, state_b
     _, e_p, e_r, rows = state
-    sv = np.linalg.svd(np.array(rows), compute_uv=False)
+    sv = dgesdd(np.array(rows), compute_uv=0)[1]        # singular values, largest first
     return IKResult(np.array([q]), np.array([e_p < tol_mm and e_r < tol_rad]), np.array([e_p]),
                     np.array([e_r]), np.array([sv[-1] / sv[0] < singular_tol]), total_iter)
