@@ -21,6 +21,7 @@ C0 + i C1, the constant factor one matrix product with a 4x4. The Jacobians run 
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -1039,7 +1040,7 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
             err, e_p, e_r, rows = state
             if e_p < tol_mm and e_r < tol_rad:
                 break
-            jt = np.array(rows)                              # J^T, (n, 6)
+            jt = np.fromiter(itertools.chain.from_iterable(rows), float, 6 * n).reshape(n, 6)   # J^T
             jjt = np.dot(jt.T, jt)                           # = jt.T @ jt, bit for bit, a little cheaper
             diag = jjt.reshape(-1)[::7]
             floor = 1e-12 * max(diag.tolist())               # see the batch iteration in `inverse`
@@ -1047,7 +1048,7 @@ def _inverse_one(chain: _Chain, target: np.ndarray, q0: np.ndarray, lo, hi, *, t
             _, y, info = dposv(jjt, err)
             if info != 0:                                   # not positive definite in rounding
                 y = np.linalg.solve(jjt, err)
-            step = (jt @ y).tolist()
+            step = np.dot(jt, y).tolist()                    # = jt @ y, bit for bit, a little cheaper
             big = max(map(abs, step))
             shrink = min(1.0, 0.3 / max(big, 1e-300))
             if lo_l is None:
