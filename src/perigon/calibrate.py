@@ -127,7 +127,8 @@ def calibrate(session: Session, method: str, *, params: str = "auto", loss: str 
         free = select_nuisance(problem, before.x, threshold=threshold)
     if prior_obj is not None:
         # every candidate is estimated; the prior holds what the data do not see at nominal
-        free |= is_robot & np.array([n in set(candidates) for n in problem.names])
+        listed_candidates = set(candidates)
+        free |= is_robot & np.array([n in listed_candidates for n in problem.names])
     # 3. the solve (with the doubt of what is held but known only to a tolerance: the plate radius)
     solution = solve(problem, free, x0=before.x, loss=loss, f_scale=F_SCALE, prior_sd=prior_vector(problem, prior_obj),
                      consider=held_tolerances(problem, session, free))

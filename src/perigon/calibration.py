@@ -204,18 +204,18 @@ class Calibration:
         nominal = self.session.nominal
         names = nominal.param_names()
         sd = (self.prior or Prior()).sd(nominal)
-        cand = np.array([n in set(self.candidates) for n in names])
+        candidates = set(self.candidates)
+        cand = np.array([n in candidates for n in names])
         prior = np.diag(np.where(cand, sd, 0.0) ** 2)
         post = prior.copy()
         if self.problem is None or self.solution.covariance.size == 0:
             return prior, post
         o = self.problem.offsets[ROBOT]
         free = np.flatnonzero(self.solution.free)
-        pos = {k: i for i, k in enumerate(free)}
         est = self.estimated_robot()
-        rows = [pos[k + o] for k in est]
-        post[np.ix_(est, np.arange(len(names)))] = 0.0
-        post[np.ix_(np.arange(len(names)), est)] = 0.0
+        rows = np.searchsorted(free, est + o)           # each estimated parameter's row in the covariance
+        post[est, :] = 0.0
+        post[:, est] = 0.0
         post[np.ix_(est, est)] = self.solution.covariance[np.ix_(rows, rows)]
         return prior, post
 
