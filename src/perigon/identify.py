@@ -858,9 +858,10 @@ def refit(problem: Problem, x: np.ndarray, columns: np.ndarray, *, loss: str = "
         raise ValueError("refit fits nuisance unknowns only; the robot's columns are held")
     steps = REFIT_STEPS if loss == "linear" else REFIT_STEPS_ROBUST
     for _ in range(steps):
-        r, jac = problem.evaluate(x, robot_jacobian=False)
+        # the refitted columns only: no (m, n) Jacobian made and whitened for a few of its columns
+        r, jac = problem.evaluate(x, robot_jacobian=False, columns=idx)
         rr, weight = robust_residuals(r, loss, f_scale)
-        step, *_ = np.linalg.lstsq(jac[:, idx] * weight[:, None], -rr, rcond=None)
+        step, *_ = np.linalg.lstsq(jac * weight[:, None], -rr, rcond=None)
         x[idx] += step
         if np.all(np.abs(step) <= 1e-10 * np.maximum(problem.typical[idx], np.abs(x[idx]))):
             break
