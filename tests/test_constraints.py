@@ -210,3 +210,40 @@ def test_group_columns_scatter_each_row_into_its_group():
     scatter = GroupColumns(group, 3, 4)
     assert np.array_equal(scatter(d), ref)
     assert np.array_equal(scatter(np.asfortranarray(d)), ref)       # any memory layout of the rows
+
+
+
+def test_kept_spot_covariance_is_the_computed_one_and_never_stale():
+    """The spot covariance kept across spots of the same poses (pec, radius and combined each build
+    their own) is the very array a fresh computation gives; other joints, another starting laser
+    tilt, other noise or another robot object (even with the same numbers) are computed anew."""
+    from dataclasses import replace
+
+    from perigon.constraints import spots as spots_module
+
+    cache = spots_module._SPOT_COVARIANCES
+    noise = (RIG.noise.joint_sigma_rad, RIG.noise.psd_sigma_mm)
+
+    def spots(meas=SIM.measurements, rig=RIG):
+        return BeamSpots(meas, rig, NOMINAL, plane_mode="placement")
+
+    def fresh(s, robot, js, ps):
+        cache.clear()
+        return s.spot_covariance(robot, js, ps)
+
+    first = fresh(spots(), NOMINAL, *noise)
+    kept = spots().spot_covariance(NOMINAL, *noise)
+    assert np.array_equal(kept, first) and not kept.flags.writeable
+    other = simulate(NOMINAL, RIG, sets=3, seed=12, tracker_points=0).measurements
+    tilted = replace(RIG, laser_tilt=(RIG.laser_tilt[0] + 2e-2, RIG.laser_tilt[1]))
+    twin = replace(NOMINAL)
+    variants = [(spots(other), NOMINAL, *noise), (spots(rig=tilted), NOMINAL, *noise),
+                (spots(), NOMINAL, 2 * noise[0], noise[1]), (spots(), twin, *noise)]
+    for s, robot, js, ps in variants:
+        fresh(spots(), NOMINAL, *noise)              # the first one is kept when the variant is asked for
+        got = s.spot_covariance(robot, js, ps)
+        assert len(cache) == 2                       # computed anew, not served from the first entry
+        assert np.array_equal(got, fresh(s, robot, js, ps))
+        if robot is NOMINAL:
+            assert not np.array_equal(got, first)
+    cache.clear()

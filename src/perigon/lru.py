@@ -25,3 +25,14 @@ def put(cache: dict, key, value: Any, size: int) -> Any:
             break
     cache[key] = value
     return value
+
+
+def kept_for_model(cache: dict, model: Any, key: tuple, table: bytes, compute, size: int) -> Any:
+    """The answer ``compute()`` kept in ``cache`` under ``key`` for this very model object with this
+    ``table`` (its parameters' bytes: a model changed in place is not answered from the memo); the
+    entry holds the model, so that its id (part of ``key``) cannot be reused while the entry lives."""
+    hit = cache.get(key)
+    if hit is not None and hit[0] is model and hit[1] == table:
+        touch(cache, key)
+        return hit[2]
+    return put(cache, key, (model, table, compute()), size)[2]

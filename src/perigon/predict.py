@@ -43,14 +43,8 @@ def default_workspace(nominal: RobotModel, n_points: int = DEFAULT_WORKSPACE_POI
 
 
 def _kept(cache: dict, model: RobotModel, key: tuple, table, compute):
-    """The answer ``compute()`` kept in ``cache`` under ``key`` for this very model object with this
-    ``table`` (its parameters' bytes: a model changed in place is not answered from the memo); the
-    entry holds the model, so that its id cannot be reused while the entry lives."""
-    hit = cache.get(key)
-    if hit is not None and hit[0] is model and hit[1] == table:
-        lru.touch(cache, key)
-        return hit[2]
-    return lru.put(cache, key, (model, table, compute()), PROJECTED_CACHE_SIZE)[2]
+    """`lru.kept_for_model` with this module's cache size."""
+    return lru.kept_for_model(cache, model, key, table, compute, PROJECTED_CACHE_SIZE)
 
 
 _WORKSPACES: dict[tuple, tuple] = {}

@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .. import lru
 from ..measurements import Measurements
 from ..model import RobotModel
 from ..rig import Rig, beam_lines, per_station
@@ -36,6 +37,10 @@ LASER = "laser"
 PLANE = "psd_plane"
 #: poses per block of the robot-parameter Jacobian (bounds the memory of a long session)
 JACOBIAN_BLOCK = 4096
+#: spot covariances kept (`BeamSpots.spot_covariance`): the methods of one session (pec, radius,
+#: combined) build spots of their own on the same poses, weighed with the same nominal robot
+SPOT_COVARIANCE_CACHE_SIZE = 4
+_SPOT_COVARIANCES: dict[tuple, tuple] = {}
 
 
 class _SpotPoints(NamedTuple):
@@ -288,9 +293,25 @@ class BeamSpots:
     def spot_covariance(self, robot: RobotModel, joint_sigma_rad: float, psd_sigma_mm: float) -> np.ndarray:
         """(M, 2, 2) covariance [mm^2] of each model spot in the plane basis (ea, eb) of its group: the
         joint noise of one approach to the pose through `joint_sensitivity`, plus the PSD's reading
-        noise on each axis."""
-        s2 = np.einsum("mai,min->man", self.basis, self.joint_sensitivity(robot))
-        return joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", s2, s2) + psd_sigma_mm ** 2 * np.eye(2)[None]
+        noise on each axis. Read-only; kept for this robot object (its parameters' bytes compared)
+        and the bytes of everything else it depends on (`_starting_geometry`)."""
+        def compute():
+            s2 = np.einsum("mai,min->man", self.basis, self.joint_sensitivity(robot))
+            cov = joint_sigma_rad ** 2 * np.einsum("man,mbn->mab", s2, s2) + psd_sigma_mm ** 2 * np.eye(2)[None]
+            cov.setflags(write=False)
+            return cov
+
+        key = (id(robot), float(joint_sigma_rad), float(psd_sigma_mm), self._starting_geometry())
+        table = np.asarray(robot.vector(), dtype=float).tobytes()
+        return lru.kept_for_model(_SPOT_COVARIANCES, robot, key, table, compute, SPOT_COVARIANCE_CACHE_SIZE)
+
+    def _starting_geometry(self) -> tuple:
+        """The bytes of what the spots at the blocks' starting values and their plane bases depend on,
+        besides the robot: the poses' joints, reading corrections, centres, planes (groups, starting
+        normals and tilt axes), the laser's and planes' starting values and the drift's times."""
+        arrays = (self.q, self.correction, self.c0, self.group, self.n0, self.ea, self.eb, self.laser.x0,
+                  self.plane.x0, self.time_h)
+        return (self.drift,) + tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)
 
     def station_covariance(self, noise) -> np.ndarray:
         """(S, 5, 3, 3) covariance [mm^2] of each station point (the mean of its two poses' spots),
