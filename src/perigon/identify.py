@@ -148,7 +148,8 @@ def robot_block(nominal: RobotModel, free_names: Sequence[str]) -> Block:
     names = nominal.param_names()
     units = ["mm" if nominal.is_length(n) else "rad" for n in names]
     typical = np.array([TYPICAL_LENGTH_MM if u == "mm" else TYPICAL_ANGLE_RAD for u in units])
-    free = np.array([n in set(free_names) for n in names])
+    listed = set(free_names)
+    free = np.array([n in listed for n in names])
     return Block(ROBOT, names, nominal.vector(), units, free, typical, "robot kinematic parameters")
 
 
