@@ -78,14 +78,14 @@ class Outcome:
 
 def run_one(nominal, rig, method: str, seed: int, *, plan=None, errors: str = "random", world: dict | None = None,
             tracker: bool = False, noise_seed: int | None = None, guard: float | None = None,
-            noise: NoiseSettings | None = None, guard_risk: str | None = None) -> Outcome:
+            noise: NoiseSettings | None = None, guard_risk: str | None = None, robot_id: str = ROBOT) -> Outcome:
     """One draw: the robot and laser mounting of ``seed``, the noise (and validation points) of
-    ``noise_seed`` (default: the same seed)."""
+    ``noise_seed`` (default: the same seed); ``robot_id``: the built-in robot ``nominal`` is."""
     options = dict(laser_error(seed))
     options.update(world or {})
     sim = simulate(nominal, rig, errors=errors, sets=10, seed=seed if noise_seed is None else noise_seed, plan=plan,
                    world_options=options, noise=noise or NoiseSettings())
-    session = Session.from_simulation(sim, tracker=tracker, nominal_id=ROBOT)
+    session = Session.from_simulation(sim, tracker=tracker, nominal_id=robot_id)
     kw = {} if guard is None else {"guard": guard}
     if guard_risk is not None:
         kw["guard_risk"] = guard_risk
