@@ -745,7 +745,7 @@ def test_one_pose_ik_is_the_batch_iteration(convention, betas):
     """IK of one pose runs in Python floats (`_inverse_one`): the same iteration as the batch (here
     the pose twice, so that the batch code runs), so the same answers, successes and iteration
     counts; an unreachable pose fails both ways after every restart. Without betas a standard-DH
-    chain takes the scalar path's shortcut (`_pose_axes_plain_dh`)."""
+    chain takes the scalar path's shortcut (`_pose_plain_dh` with axes)."""
     rng = np.random.default_rng([RNG_SEED, 26, CONVENTIONS.index(convention)])
     params = random_params(rng)
     params[::2, kin.BETA] = 0.0

@@ -315,10 +315,13 @@ _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 # Rz mixes only columns 0 and 1, and a joint without beta has K = Tz Tx Rx (Rx mixes columns 1, 2).
 
 
-def _pose_plain_dh(joints: tuple, q) -> tuple:
+def _pose_plain_dh(joints: tuple, q, axes: list | None = None) -> tuple:
     """`_pose_scalar` of a standard-DH chain without betas (every joint Rz Tz Tx Rx): the same
-    numbers, without the branches (the one-pose FK of a nominal robot, a few microseconds)."""
+    numbers, and with ``axes`` the same joint axes, without the branches (the one-pose FK and IK of
+    a nominal robot, a few microseconds)."""
     cos, sin = math.cos, math.sin
+    if axes is not None:
+        axes.append((0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
     theta, a, d, ca, sa = joints[0]
     f = q[0] + theta
     c = cos(f)
@@ -327,39 +330,8 @@ def _pose_plain_dh(joints: tuple, q) -> tuple:
     r10, r11, r12, py = s, ca * c, -sa * c, a * s
     r20, r21, r22, pz = 0.0, sa, ca, d
     for (theta, a, d, ca, sa), qj in zip(joints[1:], q[1:]):
-        f = qj + theta
-        c = cos(f)
-        s = sin(f)
-        u0x = c * r00 + s * r01
-        u1x = c * r01 - s * r00
-        u0y = c * r10 + s * r11
-        u1y = c * r11 - s * r10
-        u0z = c * r20 + s * r21
-        u1z = c * r21 - s * r20
-        px += a * u0x + d * r02
-        py += a * u0y + d * r12
-        pz += a * u0z + d * r22
-        r00, r01, r02 = u0x, ca * u1x + sa * r02, ca * r02 - sa * u1x
-        r10, r11, r12 = u0y, ca * u1y + sa * r12, ca * r12 - sa * u1y
-        r20, r21, r22 = u0z, ca * u1z + sa * r22, ca * r22 - sa * u1z
-    return (r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, 0.0, 0.0, 0.0, 1.0)
-
-
-def _pose_axes_plain_dh(joints: tuple, q, axes: list) -> tuple:
-    """`_pose_plain_dh` that also appends each joint's axis and a point on it to ``axes``, as
-    `_pose_scalar` does (the same numbers; the one-pose IK's evaluation of a nominal robot)."""
-    cos, sin = math.cos, math.sin
-    append = axes.append
-    append((0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
-    theta, a, d, ca, sa = joints[0]
-    f = q[0] + theta
-    c = cos(f)
-    s = sin(f)
-    r00, r01, r02, px = c, -ca * s, sa * s, a * c
-    r10, r11, r12, py = s, ca * c, -sa * c, a * s
-    r20, r21, r22, pz = 0.0, sa, ca, d
-    for (theta, a, d, ca, sa), qj in zip(joints[1:], q[1:]):
-        append((r02, r12, r22, px, py, pz))
+        if axes is not None:
+            axes.append((r02, r12, r22, px, py, pz))
         f = qj + theta
         c = cos(f)
         s = sin(f)
@@ -385,9 +357,7 @@ def _pose_scalar(chain: _Chain, q, axes: list | None = None) -> tuple:
     in world coordinates: what the joint Jacobian needs. Raises ValueError on an infinite angle.
     """
     if chain.plain_dh is not None:
-        if axes is None:
-            return _pose_plain_dh(chain.plain_dh, q)
-        return _pose_axes_plain_dh(chain.plain_dh, q, axes)
+        return _pose_plain_dh(chain.plain_dh, q, axes)
     cos, sin = math.cos, math.sin
     joints = chain.joints
     theta, a, d, plain, ca, sa = joints[0][:6]
