@@ -37,11 +37,13 @@ TYPICAL_LENGTH_MM = 0.1
 TYPICAL_ANGLE_RAD = math.radians(0.01)
 #: solves at most, re-weighing the prior by the data's scatter (see `solve`)
 NOISE_RESCALE_PASSES = 6
-#: the solver's relative tolerances (cost, step, gradient; SciPy's defaults): far below any change
-#: the noise lets one see (a 1e-8 relative step of a 0.3 mm error is 3e-9 mm; the calibrated models
-#: of 2 x 16 Monte Carlo trials move by at most 3e-6 mm at the validation points against 1e-10), and
-#: 1e-10 cost one more Levenberg-Marquardt iteration per solve (8 % of a Monte Carlo trial)
-SOLVER_TOL = 1e-8
+#: the solver's relative tolerances (cost, step, gradient): far below any change the noise lets one
+#: see. The cost is a chi-square of a few hundred to a few thousand whitened rows; stopping when an
+#: iteration lowers it by less than 1e-6 of itself leaves the estimate within about 0.03 posterior
+#: standard deviations of the optimum (a cost 1e-3 above it). The calibrated models of 40 Monte
+#: Carlo trials move by at most 7e-6 mm at the validation points against SciPy's default 1e-8,
+#: which costs 5 % more evaluations (1e-10, 8 % more again)
+SOLVER_TOL = 1e-6
 #: problems whose Jacobian has at most this many elements keep their last evaluation (`Problem.evaluate`)
 MEMO_ELEMENTS = 2_000_000
 #: Gauss-Newton steps at most of `refit` (linear loss; with a robust loss, reweighted steps)
