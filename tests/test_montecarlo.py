@@ -21,6 +21,29 @@ def test_same_rows_whatever_the_number_of_workers():
     assert [r["seed"] for r in one] == [0, 0, 1, 1, 2, 2, 3, 3]
 
 
+def test_work_meanwhile_runs_beside_the_pool_and_is_done_when_the_rows_are():
+    """`run(..., meanwhile=f)`: f runs in this process while the workers run the trials and has
+    finished when `run` returns (the command imports Matplotlib so); with the trials run here it is
+    not run; a failure in it changes nothing of the rows."""
+    import threading
+
+    specs = [TrialSpec(seed=s, methods=("pec",), sets=2, tracker_points=10) for s in range(4)]
+    seen = []
+
+    def work():
+        time.sleep(1.5)                                   # longer than the trials: run waits for it
+        seen.append(threading.current_thread() is not threading.main_thread())
+
+    rows = run(specs, workers=2, meanwhile=work)
+    assert seen == [True]
+    assert run(specs, workers=1, meanwhile=work) == rows and seen == [True]
+
+    def broken():
+        raise RuntimeError("not this")
+
+    assert run(specs, workers=2, meanwhile=broken) == rows
+
+
 def test_tracker_is_scored_with_its_own_reflector_estimate():
     """A tracker calibration estimates the reflector's offset on the flange; the trial scores the
     calibrated model with it (as perigon demo does), so that its error is the tracker class's

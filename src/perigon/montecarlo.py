@@ -104,12 +104,14 @@ def _init_worker() -> None:
 
 
 def run(specs: list[TrialSpec], *, workers: int = 1, progress: Callable[[int, int], None] | None = None,
-        dask: str | None = None) -> list[dict]:
+        dask: str | None = None, meanwhile: Callable[[], None] | None = None) -> list[dict]:
     """Run every trial; rows sorted by (seed, method order).
 
     ``dask``: the address of a running Dask scheduler (e.g. ``tcp://10.0.0.5:8786``): the trials
     run on its workers (which need the same perigon installed) instead of ``workers`` local
-    processes. The rows are the same either way.
+    processes. The rows are the same either way. ``meanwhile``: work of this process that needs no
+    result (the command imports Matplotlib for its figures), run in a thread while the worker
+    processes run the trials, done when this returns; where the trials run here, it is not run.
     """
     if dask is not None:
         out = _run_dask(specs, dask, progress)
@@ -120,7 +122,7 @@ def run(specs: list[TrialSpec], *, workers: int = 1, progress: Callable[[int, in
             if progress:
                 progress(len(out), len(specs))
     else:
-        out = _run_pool(specs, workers, progress)
+        out = _run_pool(specs, workers, progress, meanwhile)
     return [r for rows in out for r in rows]
 
 
@@ -128,25 +130,35 @@ def _run_chunk(specs: list[TrialSpec]) -> list[list[dict]]:
     return [run_trial(spec) for spec in specs]
 
 
-def _run_pool(specs: list[TrialSpec], workers: int, progress) -> list[list[dict]]:
+def _run_pool(specs: list[TrialSpec], workers: int, progress, meanwhile=None) -> list[list[dict]]:
     """Trials in a process pool, in chunks, gathered in trial order.
 
     Futures are submitted here rather than through ``pool.map``, whose generator cancels the queued
     futures when an interrupt leaves the loop; the pool's manager thread then fails to mark those
     cancelled futures broken once the workers are stopped (CPython 3.11 prints an InvalidStateError
-    traceback from that thread). On any exit the workers are terminated, then the pool is joined."""
+    traceback from that thread). On any exit the workers are terminated, then the pool is joined.
+    ``meanwhile`` (see `run`) starts once every future is submitted: the pool has started all its
+    workers by then, so no worker is forked while the thread runs; a failure in it is left to the
+    caller's own use of what it prepares."""
     import multiprocessing
+    import threading
 
     out: list[list[dict]] = []
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker)
+    side = None
     try:
         # small chunks: the last ones keep every worker busy to the end (a chunk costs ~1 ms to hand over)
         size = max(1, min(4, len(specs) // (8 * workers)))
         futures = [pool.submit(_run_chunk, specs[i:i + size]) for i in range(0, len(specs), size)]
+        if meanwhile is not None:
+            side = threading.Thread(target=_quietly, args=(meanwhile,), daemon=True)
+            side.start()
         for fut in futures:
             out.extend(fut.result())
             if progress:
                 progress(len(out), len(specs))
+        if side is not None:
+            side.join()
     except BaseException:
         pool.shutdown(wait=False, cancel_futures=False)
         for child in multiprocessing.active_children():
@@ -155,6 +167,13 @@ def _run_pool(specs: list[TrialSpec], workers: int, progress) -> list[list[dict]
         raise
     pool.shutdown(wait=True)
     return out
+
+
+def _quietly(fn: Callable[[], None]) -> None:
+    try:
+        fn()
+    except Exception:          # noqa: BLE001 - the caller does the same work again and reports it
+        pass
 
 
 def _perigon_version() -> str:

@@ -77,7 +77,7 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
             last[0] = done
 
         try:
-            rows = run(specs, workers=workers, progress=progress, dask=dask_address)
+            rows = run(specs, workers=workers, progress=progress, dask=dask_address, meanwhile=_warm_figures)
         except DaskError as exc:
             raise InputError(f"--dask: {exc}") from None
     elapsed = time.perf_counter() - t0
@@ -100,3 +100,16 @@ def montecarlo(trials, workers, out, seed, methods, sets, tracker_points, plan_p
                              "after max (median)", "after max (p95)", "reduction % (median)",
                              "after mean, base fit (median)"], table, floatfmt="{:.4f}"))
     click.echo(f"wrote {out}/report.html, montecarlo.csv, montecarlo-summary.csv, montecarlo.png")
+
+
+def _warm_figures() -> None:
+    """Import Matplotlib and draw one small figure (its fonts loaded), so that the figures after the
+    trials do not wait for it: about half a second, spent while the workers run."""
+    from ..report.figures import png, pyplot
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(1.0, 1.0))
+    ax.set_title("warm-up")
+    ax.set_yscale("log")
+    ax.boxplot([[1.0, 2.0, 3.0]])
+    png(fig)
