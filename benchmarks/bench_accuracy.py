@@ -178,7 +178,7 @@ NOISE_DRAWS = 50
 NOISE_SEED0 = 10_000
 
 
-def noise_study(nominal, rig, planned, planned_row: dict, seeds=SEEDS) -> dict:
+def noise_study(nominal, rig, planned, planned_row: dict, seeds=SEEDS, robot_id: str = ROBOT) -> dict:
     """Is the worst planned draw its robot or its noise? The same true robot and laser mounting
     again, with `NOISE_DRAWS` other draws of the noise (and of the validation points)."""
     worst = int(np.argmax(planned_row["after_tool_mm"]))
@@ -187,7 +187,7 @@ def noise_study(nominal, rig, planned, planned_row: dict, seeds=SEEDS) -> dict:
         path = Path(tmp) / "robot.toml"
         random_robot(nominal, seed).save(path)
         a = np.array([run_one(nominal, rig, "combined", seed, plan=planned, errors=str(path),
-                              noise_seed=NOISE_SEED0 + k).after_tool for k in range(NOISE_DRAWS)])
+                              noise_seed=NOISE_SEED0 + k, robot_id=robot_id).after_tool for k in range(NOISE_DRAWS)])
     return {"seed": seed, "after_tool_mm": planned_row["after_tool_mm"][worst], "draws": NOISE_DRAWS,
             "mean_mm": float(a.mean()), "p90_mm": float(np.quantile(a, 0.9)), "max_mm": float(a.max()),
             "above_0.040": int(np.sum(a > 0.040))}

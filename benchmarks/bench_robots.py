@@ -13,7 +13,8 @@ for the ER3B-C30; where a pose of it is out of reach the row says so instead of 
 
 Columns as in `bench_accuracy.py`: mean errors [mm] after base and TCP fit (the figure a user lives
 with), the mean reduction, draws made worse, the expected RMS predicted within +-30 %, and the
-predicted 90 % interval holding the measured RMS.
+predicted 90 % interval holding the measured RMS. Last, for each robot, its worst planned draw
+again with other draws of the noise: is the worst draw its robot or its noise?
 
 Run: python benchmarks/bench_robots.py [--draws N]
 """
@@ -26,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench_accuracy import run_one, summarise
+from bench_accuracy import noise_study, run_one, summarise
 from perigon.errors import AcquisitionError
 from perigon.model import builtin_names, load_robot
 from perigon.planning import plan_poses
@@ -45,8 +46,9 @@ def simulated_tracker_sigma_mm(nominal, rig, plan, seeds) -> float:
     return float(np.sqrt(np.mean(tracker_sigma_mm(sim.world.noise, p) ** 2)))
 
 
-def rows_for(robot: str, draws: int) -> list[tuple[str, dict | str]]:
-    """[(row name, summary or the reason it has none)] of one robot."""
+def rows_for(robot: str, draws: int) -> tuple[list[tuple[str, dict | str]], dict]:
+    """[(row name, summary or the reason it has none)] of one robot, and the noise study of its worst
+    planned draw (`bench_accuracy.noise_study`: the same robot with other noise draws)."""
     nominal, rig = load_robot(robot), default_rig()
     planned = plan_poses(nominal, rig, n_sets=10).plan
     seeds = range(SEED0, SEED0 + draws)
@@ -62,7 +64,8 @@ def rows_for(robot: str, draws: int) -> list[tuple[str, dict | str]]:
             out.append((name, f"not reachable on this rig: {exc}"))
             continue
         out.append((name, summarise(outs)))
-    return out
+    study = noise_study(nominal, rig, planned, out[0][1], tuple(seeds), robot_id=robot)
+    return out, study
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -74,9 +77,12 @@ def main(argv: list[str] | None = None) -> int:
           "mounting unknown; 10 sets, 50 held-out tracker points; mean errors [mm] after base and TCP fit")
     print(f"{'robot':<11} {'row':<35} {'after, each draw (mm)':<21} {'mean':>6} {'max':>6} {'> 0.040':>7} "
           f"{'reduction':>9} {'worse':>5} {'worst':>7} {'pred. +-30%':>11} {'90% int.':>8} {'floor':>6} {'s':>5}")
+    studies = []
     for robot in builtin_names():
         t0 = time.perf_counter()
-        for name, r in rows_for(robot, args.draws):
+        rows, study = rows_for(robot, args.draws)
+        studies.append((robot, study))
+        for name, r in rows:
             if isinstance(r, str):
                 print(f"{robot:<11} {name:<35} {r}")
                 continue
@@ -86,6 +92,11 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['worst_tool_pct']:6.1f}% "
                   f"{r['predicted_within_30pct']:>5}/{r['draws']:<5} {r['interval_holds']:>4}/{r['draws']:<3} "
                   f"{r['noise_floor_tool_mm']:6.3f} {time.perf_counter() - t0:5.0f}")
+    for robot, ns in studies:
+        print(f"{robot}: the worst planned draw (seed {ns['seed']}, {ns['after_tool_mm']:.3f} mm) again with "
+              f"{ns['draws']} other noise draws (same robot and laser mounting): mean {ns['mean_mm']:.3f} mm, "
+              f"90th percentile {ns['p90_mm']:.3f} mm, max {ns['max_mm']:.3f} mm, above 0.040 mm on "
+              f"{ns['above_0.040']} of {ns['draws']}")
     print("'> 0.040' = draws above 0.040 mm (issue 12's target for the planned session); 'worst' = the smallest "
           "reduction (negative: made worse); 'pred.' = draws whose expected RMS after base and TCP fit, predicted "
           "from the covariances alone, is within 30 % of the measured; '90% int.' = draws where the predicted 90 % "
