@@ -170,6 +170,7 @@ def _run_pool(specs: list[TrialSpec], workers: int, progress, meanwhile=None) ->
 
 
 def _quietly(fn: Callable[[], None]) -> None:
+    """fn(), its failure ignored: it only prepares what the caller does again (and reports) itself."""
     try:
         fn()
     except Exception:          # noqa: BLE001 - the caller does the same work again and reports it
