@@ -289,11 +289,14 @@ class Problem:
                                                                      (last[3] or not robot_jacobian))):
             jac = None
             if jacobian:
-                jac = last[2].copy()
-                if not robot_jacobian:
-                    jac[:, :self.robot.size] = 0.0
-                if columns is not None:
-                    jac = np.take(jac, columns, axis=1, out=out)
+                if columns is None:
+                    jac = last[2].copy()
+                    if not robot_jacobian:
+                        jac[:, :self.robot.size] = 0.0
+                else:                       # only the columns asked for are copied out
+                    jac = np.take(last[2], columns, axis=1, out=out)
+                    if not robot_jacobian:
+                        jac[:, np.asarray(columns) < self.robot.size] = 0.0
             return last[1].copy(), jac
         r, jac = self._evaluate(x, jacobian, whiten, robot_jacobian, columns, out)
         if columns is None and self.m * self.n <= MEMO_ELEMENTS:

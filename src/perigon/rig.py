@@ -120,6 +120,11 @@ class Rig:
         c, s = math.cos(phi), math.sin(phi)
         return c * p.e1 + s * p.e2, c * p.e2 - s * p.e1, p.axis.copy()
 
+    def psd_uv_axes(self, placements: np.ndarray, stations: np.ndarray) -> np.ndarray:
+        """Nominal (u, v) axes (T, 2, 3) of the PSDs of T targets (placement and station indices
+        (T,) each), computed once per distinct PSD (`psd_axes`, `per_station`)."""
+        return per_station(placements, stations, lambda pl, st: self.psd_axes(pl, st)[:2]).reshape(-1, 2, 3)
+
     def half_aperture_mm(self) -> float:
         """Largest |u| or |v| [mm] at which the whole spot is still on the detector."""
         return 0.5 * self.psd_aperture_mm - 0.5 * self.spot_mm

@@ -29,7 +29,7 @@ import numpy as np
 from .. import lru
 from ..measurements import Measurements
 from ..model import RobotModel
-from ..rig import Rig, beam_lines, per_station
+from ..rig import Rig, beam_lines
 from ..transforms import norm
 from .base import Block, GroupColumns, Null, State, kept_per_state, perpendicular_basis, skew, starting_values
 
@@ -71,8 +71,7 @@ class BeamSpots:
         self.laser_free, self.plane_free, self.drift = laser_free, plane_free, drift
         m = len(meas)
         # reading correction: the spot sits at (u, v) from the PSD centre, in nominal PSD axes
-        at = per_station(meas.placement.astype(int), meas.station.astype(int),
-                         lambda pl, st: rig.psd_axes(pl, st)[:2]).reshape(-1, 2, 3)     # (M, 2, 3): u, v
+        at = rig.psd_uv_axes(meas.placement.astype(int), meas.station.astype(int))     # (M, 2, 3): u, v
         eu, ev = at[:, 0], at[:, 1]
         self.correction = meas.uv[:, :1] * eu + meas.uv[:, 1:] * ev
         centers = np.array([pl.center for pl in rig.placements])

@@ -29,7 +29,7 @@ from ..errors import AcquisitionError
 from ..measurements import Measurements
 from ..model import RobotModel
 from ..plan import Plan
-from ..rig import STATIONS, Rig, per_station
+from ..rig import STATIONS, Rig
 from .world import World
 
 POSE_DURATION_S = 15.0   # simulated time per recorded pose (move, servo, settle), for drift and time_s
@@ -45,19 +45,13 @@ def _streams(seed: int, n_sets: int, n_joints: int, max_iter: int):
     return joint, psd, table
 
 
-def _psd_axes(rig: Rig, placement: np.ndarray, station: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nominal PSD u and v axes (T, 3) of every target (placement and station indices (T,) each)."""
-    axes = per_station(placement, station, lambda pl, st: rig.psd_axes(pl, st)[:2])
-    return axes[:, 0], axes[:, 1]
-
-
 def _servo(world: World, nominal: RobotModel, rig: Rig, q_cmd, eps, placement, station, repeat,
            time_s, psd_noise, labels, settings: ServoSettings, pose: int, axes):
-    """Centre the spot on every PSD at once (``axes``: the nominal (u, v) axes (P, 3) of each PSD, see
-    `_psd_axes`); returns recorded joints, readings and iteration counts."""
+    """Centre the spot on every PSD at once (``axes``: the nominal (u, v) axes (P, 2, 3) of each PSD,
+    `Rig.psd_uv_axes`); returns recorded joints, readings and iteration counts."""
     q_cmd = q_cmd.copy()
     n_p = q_cmd.shape[0]
-    eu, ev = axes
+    eu, ev = axes[:, 0], axes[:, 1]
     frames = world.psd_frame(placement, station, repeat)     # the true PSDs stay where they are
     active = np.ones(n_p, dtype=bool)
     reading = np.zeros((n_p, 2))
@@ -116,7 +110,7 @@ def acquire(world: World, nominal: RobotModel, plan: Plan, *, seed: int = 0,
         st, pl = stations[sl], placements[sl]
         rep = repeat_all[start:stop].reshape(-1)
         seq = np.arange(5 * start, 5 * stop)
-        axes = _psd_axes(rig, pl, st)
+        axes = rig.psd_uv_axes(pl, st)
         for pose in (1, 2):
             if pose == 1:
                 q_cmd, ok, err = commanded_joints(nominal, targets[sl], starts[sl], flipped[sl], seed=seed)
